@@ -1,0 +1,1 @@
+"""hopper-fenicsx: viscous-plastic granular flow in a bin-hopper with FEniCSx."""

@@ -1,0 +1,13 @@
+"""Errors a user can act on: each names the scene field (or the step) at fault."""
+
+
+class SceneError(ValueError):
+    """A scene that cannot be run; `field` is the dotted scene key at fault."""
+
+    def __init__(self, field: str, message: str):
+        super().__init__(f"{field}: {message}")
+        self.field = field
+
+
+class SolverError(RuntimeError):
+    """A time step that could not be completed."""
