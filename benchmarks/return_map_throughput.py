@@ -1,0 +1,74 @@
+"""Throughput of the Mohr-Coulomb return map and its consistent tangent.
+
+Run with one core:  /usr/bin/python3 benchmarks/return_map_throughput.py
+
+The trial stresses are a realistic mix for a granular fill: compressive mean
+stress, random in-plane orientation, random zz, and a deviator scaled so that
+about half of the points violate the yield condition (those spread over the
+plane, edge and apex regions).
+"""
+
+import os
+
+# One core: pin any threaded BLAS before NumPy is imported.
+for var in ("OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS"):
+    os.environ.setdefault(var, "1")
+
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+from hopper_fenicsx.material import (  # noqa: E402
+    MohrCoulomb,
+    consistent_tangent,
+    return_map,
+    yield_function,
+)
+
+
+def trial_cloud(n: int, mat: MohrCoulomb, rng: np.random.Generator) -> np.ndarray:
+    """n trial stresses, about half of them outside the yield surface."""
+    p = -rng.uniform(20e3, 200e3, n)
+    dev = rng.normal(size=(n, 4))
+    dev[:, :3] -= dev[:, :3].mean(axis=1, keepdims=True)
+    base = np.zeros((n, 4))
+    base[:, :3] = p[:, None]
+    # f is affine in the deviator scale t at fixed mean stress:
+    # f(t) = f(base) + t * (f(base + dev) - f(base)) for t >= 0.
+    f0 = yield_function(base, mat)
+    f1 = yield_function(base + dev, mat)
+    t_root = -f0 / (f1 - f0)
+    t = t_root * rng.uniform(0.5, 1.5, n)
+    return base + t[:, None] * dev
+
+
+def best_of(fn, repeats):
+    times = []
+    for _ in range(repeats):
+        t0 = time.perf_counter()
+        fn()
+        times.append(time.perf_counter() - t0)
+    return min(times)
+
+
+def main():
+    mat = MohrCoulomb(E=20e6, nu=0.3, phi=30.0, psi=5.0, c=0.0)
+    rng = np.random.default_rng(1)
+    print(f"material: {mat}")
+    print(f"{'N':>9} {'yielded':>8} {'return_map pts/s':>18} {'tangent pts/s':>15}")
+    for n in (100_000, 1_000_000):
+        trial = trial_cloud(n, mat, rng)
+        res = return_map(trial, mat)
+        frac = res.yielded.mean()
+        t_ret = best_of(lambda: return_map(trial, mat), 7 if n <= 100_000 else 3)
+        t_tan = best_of(lambda: consistent_tangent(trial, mat), 5 if n <= 100_000 else 2)
+        counts = np.bincount(res.region, minlength=5)
+        print(f"{n:>9d} {frac:>8.3f} {n / t_ret:>18.3e} {n / t_tan:>15.3e}   regions {counts.tolist()}")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,139 @@
+"""Everything that differs between Debian 12's dolfinx 0.5 and Debian 13's dolfinx 0.9.
+
+The rest of the package imports dolfinx names through here when their spelling changed
+between the two releases; nothing else in the package tests the version.
+"""
+from __future__ import annotations
+
+import logging
+
+import dolfinx
+import dolfinx.fem
+import dolfinx.fem.petsc
+import dolfinx.io
+import dolfinx.io.gmshio
+import numpy as np
+import ufl
+
+DOLFINX_VERSION = dolfinx.__version__
+_MAJOR_MINOR = tuple(int(p) for p in DOLFINX_VERSION.split(".")[:2])
+LEGACY = _MAJOR_MINOR < (0, 7)  # 0.5/0.6 API: ufl elements, FunctionSpace(mesh, ...)
+
+# FFCx and UFL log every compilation at INFO on the root logger in 0.5: keep runs quiet.
+for _name in ("FFCX", "UFL", "ffcx", "ufl", "root"):
+    logging.getLogger(_name).setLevel(logging.WARNING)
+
+if not LEGACY:
+    import basix.ufl
+
+
+def vector_space(mesh, degree: int):
+    """Continuous Lagrange vector space of the mesh's geometric dimension."""
+    if LEGACY:
+        return dolfinx.fem.VectorFunctionSpace(mesh, ("Lagrange", degree))
+    return dolfinx.fem.functionspace(mesh, ("Lagrange", degree, (mesh.geometry.dim,)))
+
+
+def scalar_space(mesh, family: str, degree: int):
+    if LEGACY:
+        return dolfinx.fem.FunctionSpace(mesh, (family, degree))
+    return dolfinx.fem.functionspace(mesh, (family, degree))
+
+
+def tensor_dg_space(mesh, degree: int, size: int):
+    """Discontinuous vector space with `size` components, for projected stresses."""
+    if LEGACY:
+        element = ufl.VectorElement("DG", mesh.ufl_cell(), degree, dim=size)
+        return dolfinx.fem.FunctionSpace(mesh, element)
+    return dolfinx.fem.functionspace(mesh, ("DG", degree, (size,)))
+
+
+def quadrature_space(mesh, degree: int, size: int):
+    """Quadrature space with `size` values per point (size 1 gives a scalar space)."""
+    if LEGACY:
+        cell = mesh.ufl_cell()
+        if size == 1:
+            element = ufl.FiniteElement("Quadrature", cell, degree, quad_scheme="default")
+        else:
+            element = ufl.VectorElement("Quadrature", cell, degree, dim=size,
+                                        quad_scheme="default")
+        return dolfinx.fem.FunctionSpace(mesh, element)
+    shape = () if size == 1 else (size,)
+    element = basix.ufl.quadrature_element(mesh.basix_cell(), value_shape=shape,
+                                           scheme="default", degree=degree)
+    return dolfinx.fem.functionspace(mesh, element)
+
+
+def quadrature_points(mesh, degree: int) -> np.ndarray:
+    """Reference points of the default rule, the ones a quadrature space of `degree` uses."""
+    import basix
+    cell = getattr(basix.CellType, mesh.topology.cell_name())
+    points, _ = basix.make_quadrature(cell, degree)
+    return points
+
+
+def interpolate_quadrature(function, expression) -> None:
+    """function <- expression at the quadrature points of every local cell (ghosts too).
+
+    Interpolation into a quadrature space is not available in 0.5, so the values are
+    evaluated cell by cell and placed through the dofmap (the same in both versions).
+    """
+    space = function.function_space
+    mesh = space.mesh
+    tdim = mesh.topology.dim
+    index_map = mesh.topology.index_map(tdim)
+    cells = np.arange(index_map.size_local + index_map.num_ghosts, dtype=np.int32)
+    values = eval_expression(expression, mesh, cells)
+    dofs = space.dofmap.list
+    dofs = np.asarray(dofs.array if hasattr(dofs, "array") else dofs).reshape(len(cells), -1)
+    bs = space.dofmap.index_map_bs
+    function.x.array.reshape(-1, bs)[dofs] = values.reshape(len(cells), dofs.shape[1], bs)
+
+
+def eval_expression(expression, mesh, cells: np.ndarray) -> np.ndarray:
+    if LEGACY:
+        return expression.eval(cells)
+    return expression.eval(mesh, cells)
+
+
+def petsc_vec(function):
+    """The PETSc vector that shares memory with a Function's array."""
+    if LEGACY:
+        return function.vector
+    return function.x.petsc_vec
+
+
+def read_msh(path: str, comm):
+    """(mesh, cell_tags, facet_tags) of a 2-D gmsh file, read on rank 0 and distributed.
+
+    dolfinx 0.5.2's read_from_msh is broken (it returns an undefined name), so both
+    versions go through model_to_mesh.
+    """
+    import gmsh
+    if comm.rank == 0:
+        gmsh.initialize()
+        gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.open(str(path))
+    try:
+        mesh, cell_tags, facet_tags = dolfinx.io.gmshio.model_to_mesh(
+            gmsh.model, comm, 0, gdim=2)[:3]
+    finally:
+        if comm.rank == 0:
+            gmsh.finalize()
+    return mesh, cell_tags, facet_tags
+
+
+def set_bc(b, bcs, x0=None, scale: float = 1.0):
+    """b <- scale (g - x0) on Dirichlet dofs, positional so both keyword spellings work."""
+    if x0 is None:
+        dolfinx.fem.petsc.set_bc(b, bcs)
+    else:
+        dolfinx.fem.petsc.set_bc(b, bcs, x0, scale)
+
+
+def apply_lifting(b, forms, bcs, x0, scale: float):
+    dolfinx.fem.petsc.apply_lifting(b, forms, bcs, x0, scale)
+
+
+def xdmf_file(comm, path: str, mode: str = "w"):
+    return dolfinx.io.XDMFFile(comm, str(path), mode)

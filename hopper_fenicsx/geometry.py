@@ -1,0 +1,372 @@
+"""The parametrised plane bin-hopper, meshed with gmsh.
+
+Coordinates: x horizontal, y vertical (up).  The outlet lies on y = 0, centred
+on x = 0; the converging hopper walls rise to the bin-hopper transition at
+y = hopper_height, above which the vertical bin walls hold a fill of height
+`fill_height`, up to the free top at y = top_y.
+
+The full model spans x in [-B/2, B/2].  The half model is the right half,
+x in [0, B/2], with a `symmetry` line on x = 0.
+
+Physical groups (fixed tags)::
+
+    dim 2: granular = 1
+    dim 1: bin_wall = 1, hopper_wall = 2, outlet = 3, top = 4, symmetry = 5
+
+Regenerate the default meshes with::
+
+    /usr/bin/python3 -m hopper_fenicsx.geometry --out meshes
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import os
+import sys
+from dataclasses import dataclass
+from pathlib import Path
+
+from .errors import SceneError
+
+#: Physical tag of the fill region (dim 2).
+GRANULAR_TAG = 1
+#: Physical tags of the boundary lines (dim 1).
+BOUNDARY_TAGS = {
+    "bin_wall": 1,
+    "hopper_wall": 2,
+    "outlet": 3,
+    "top": 4,
+    "symmetry": 5,
+}
+MODELS = ("full", "half")
+
+
+@dataclass(frozen=True)
+class BinHopper:
+    """A plane bin-hopper: vertical-walled bin above a symmetric wedge hopper.
+
+    All lengths in metres, the angle in degrees.
+
+    bin_width:          width B of the bin.
+    fill_height:        height of the fill in the vertical-walled bin section,
+                        measured from the bin-hopper transition.
+    half_angle:         hopper half-angle from the vertical.
+    outlet_width:       width of the outlet slot (full width, also for the
+                        half model).
+    mesh_size:          target element size away from the outlet/transition.
+    outlet_refinement:  element size at the outlet and at the bin-hopper
+                        transition is mesh_size * outlet_refinement (1.0 means
+                        a uniform mesh).
+    model:              "full" or "half" (right half with a symmetry line).
+    """
+
+    bin_width: float = 1.0
+    fill_height: float = 2.0
+    half_angle: float = 30.0
+    outlet_width: float = 0.2
+    mesh_size: float = 0.05
+    outlet_refinement: float = 1.0
+    model: str = "full"
+
+    def __post_init__(self):
+        def positive(name):
+            value = getattr(self, name)
+            if not _is_real(value) or not value > 0:
+                raise SceneError(f"geometry.{name}", f"must be a positive number, got {value!r}")
+
+        positive("bin_width")
+        positive("fill_height")
+        if not _is_real(self.half_angle) or not 0.0 < self.half_angle < 90.0:
+            raise SceneError(
+                "geometry.half_angle",
+                f"must lie strictly between 0 and 90 degrees, got {self.half_angle!r}",
+            )
+        positive("outlet_width")
+        if self.outlet_width >= self.bin_width:
+            raise SceneError(
+                "geometry.outlet_width",
+                f"outlet width {self.outlet_width!r} must be smaller than the bin width "
+                f"{self.bin_width!r}",
+            )
+        positive("mesh_size")
+        limit = min(self.bin_width, self.fill_height) / 2.0
+        if self.mesh_size > limit:
+            raise SceneError(
+                "geometry.mesh_size",
+                f"mesh size {self.mesh_size!r} is larger than min(bin_width, fill_height)/2 "
+                f"= {limit!r}",
+            )
+        if not _is_real(self.outlet_refinement) or not 0.0 < self.outlet_refinement <= 1.0:
+            raise SceneError(
+                "geometry.outlet_refinement",
+                f"must lie in (0, 1], got {self.outlet_refinement!r}",
+            )
+        if self.model not in MODELS:
+            raise SceneError(
+                "geometry.model", f"must be one of {', '.join(MODELS)}, got {self.model!r}"
+            )
+
+    @property
+    def hopper_height(self) -> float:
+        """Height of the converging hopper section, outlet to transition."""
+        half_gap = 0.5 * (self.bin_width - self.outlet_width)
+        return half_gap / math.tan(math.radians(self.half_angle))
+
+    @property
+    def transition_y(self) -> float:
+        """y of the bin-hopper transition."""
+        return self.hopper_height
+
+    @property
+    def top_y(self) -> float:
+        """y of the free top of the fill."""
+        return self.hopper_height + self.fill_height
+
+    @property
+    def x_min(self) -> float:
+        return 0.0 if self.model == "half" else -0.5 * self.bin_width
+
+    @property
+    def x_max(self) -> float:
+        return 0.5 * self.bin_width
+
+    @property
+    def area(self) -> float:
+        """Area of the meshed fill region (half of the full area for the half model)."""
+        full = (
+            0.5 * (self.bin_width + self.outlet_width) * self.hopper_height
+            + self.bin_width * self.fill_height
+        )
+        return 0.5 * full if self.model == "half" else full
+
+    def half_width_at(self, y: float) -> float:
+        """Half-width of the fill region at height y (0 <= y <= top_y)."""
+        if y >= self.hopper_height:
+            return 0.5 * self.bin_width
+        return 0.5 * self.outlet_width + y * math.tan(math.radians(self.half_angle))
+
+
+def _is_real(value) -> bool:
+    return isinstance(value, (int, float)) and not isinstance(value, bool) and math.isfinite(value)
+
+
+DEFAULT_MESHES = {
+    "bin_hopper_full": BinHopper(),
+    "bin_hopper_half": BinHopper(model="half"),
+}
+
+
+# --------------------------------------------------------------------------- gmsh
+
+
+def _gmsh():
+    import gmsh
+
+    return gmsh
+
+
+def _gmsh_initialized() -> bool:
+    """Whether the gmsh API is initialised (gmsh 4.8 has no isInitialized)."""
+    gmsh = _gmsh()
+    probe = getattr(gmsh, "isInitialized", None)
+    if probe is not None:
+        return bool(probe())
+    # gmsh 4.8: before the first initialize() the API answers with empty
+    # values (the version string is ""); after finalize() it raises and prints
+    # an error on the C side, which we silence.
+    sys.stderr.flush()
+    saved = os.dup(2)
+    try:
+        with open(os.devnull, "w") as null:
+            os.dup2(null.fileno(), 2)
+            try:
+                return bool(gmsh.option.getString("General.Version"))
+            except Exception:
+                return False
+    finally:
+        os.dup2(saved, 2)
+        os.close(saved)
+
+
+def build_model(geom: BinHopper, name: str = "bin_hopper", verbose: bool = False) -> None:
+    """Build `geom` as the current gmsh model `name` (gmsh must be initialised).
+
+    Adds the geometry (one plane surface), the physical groups and the mesh-size
+    field, and fixes the meshing options so that meshing is deterministic.  Does
+    not mesh.
+    """
+    gmsh = _gmsh()
+    gmsh.option.setNumber("General.Terminal", 1 if verbose else 0)
+    gmsh.model.add(name)
+    geo = gmsh.model.geo
+
+    B, w, H, T = geom.bin_width, geom.outlet_width, geom.hopper_height, geom.top_y
+    h = geom.mesh_size
+
+    def point(x, y):
+        return geo.addPoint(x, y, 0.0, h)
+
+    def line(a, b):
+        return geo.addLine(a, b)
+
+    groups = {key: [] for key in BOUNDARY_TAGS}
+    transition_points = []
+    if geom.model == "full":
+        p_ol, p_or = point(-w / 2, 0.0), point(w / 2, 0.0)
+        p_tr, p_top_r = point(B / 2, H), point(B / 2, T)
+        p_top_l, p_tl = point(-B / 2, T), point(-B / 2, H)
+        transition_points = [p_tr, p_tl]
+        loop = [
+            ("outlet", line(p_ol, p_or)),
+            ("hopper_wall", line(p_or, p_tr)),
+            ("bin_wall", line(p_tr, p_top_r)),
+            ("top", line(p_top_r, p_top_l)),
+            ("bin_wall", line(p_top_l, p_tl)),
+            ("hopper_wall", line(p_tl, p_ol)),
+        ]
+    else:
+        p_oc, p_or = point(0.0, 0.0), point(w / 2, 0.0)
+        p_tr, p_top_r = point(B / 2, H), point(B / 2, T)
+        p_top_c = point(0.0, T)
+        transition_points = [p_tr]
+        loop = [
+            ("outlet", line(p_oc, p_or)),
+            ("hopper_wall", line(p_or, p_tr)),
+            ("bin_wall", line(p_tr, p_top_r)),
+            ("top", line(p_top_r, p_top_c)),
+            ("symmetry", line(p_top_c, p_oc)),
+        ]
+    for key, tag in loop:
+        groups[key].append(tag)
+    curve_loop = geo.addCurveLoop([tag for _, tag in loop])
+    surface = geo.addPlaneSurface([curve_loop])
+    geo.synchronize()
+
+    gmsh.model.addPhysicalGroup(2, [surface], GRANULAR_TAG)
+    gmsh.model.setPhysicalName(2, GRANULAR_TAG, "granular")
+    for key, tags in groups.items():
+        if tags:
+            gmsh.model.addPhysicalGroup(1, tags, BOUNDARY_TAGS[key])
+            gmsh.model.setPhysicalName(1, BOUNDARY_TAGS[key], key)
+
+    # Size field: h * outlet_refinement on the outlet and at the transition
+    # corners, growing linearly to h over a distance of half the bin width.
+    mf = gmsh.model.mesh.field
+    distance = mf.add("Distance")
+    mf.setNumbers(distance, "CurvesList", groups["outlet"])
+    mf.setNumbers(distance, "PointsList", transition_points)
+    mf.setNumber(distance, "NumPointsPerCurve", max(20, int(math.ceil(4 * w / h))))
+    threshold = mf.add("Threshold")
+    mf.setNumber(threshold, "InField", distance)
+    mf.setNumber(threshold, "SizeMin", h * geom.outlet_refinement)
+    mf.setNumber(threshold, "SizeMax", h)
+    mf.setNumber(threshold, "DistMin", 0.0)
+    mf.setNumber(threshold, "DistMax", 0.5 * B)
+    mf.setAsBackgroundMesh(threshold)
+
+    options = {
+        "Mesh.MeshSizeFromPoints": 0,
+        "Mesh.MeshSizeFromCurvature": 0,
+        "Mesh.MeshSizeExtendFromBoundary": 0,
+        "Mesh.Algorithm": 6,  # Frontal-Delaunay
+        "Mesh.ElementOrder": 1,
+        "Mesh.RecombineAll": 0,
+        "Mesh.RandomSeed": 1,
+        "General.NumThreads": 1,
+        "Mesh.SaveAll": 0,
+    }
+    for key, value in options.items():
+        gmsh.option.setNumber(key, value)
+
+
+def write_msh(geom: BinHopper, path, verbose: bool = False) -> Path:
+    """Mesh `geom` and write it to `path` as an ASCII .msh (format 4.1).
+
+    Initialises gmsh if it is not yet initialised (and then finalises it), and
+    removes the model it built (restoring the caller's current model), so it can
+    be called repeatedly.  Meshing options set by `build_model` stay set in a
+    caller's session.  Returns the path.
+    """
+    gmsh = _gmsh()
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    owns = not _gmsh_initialized()
+    if owns:
+        gmsh.initialize(readConfigFiles=False)
+    try:
+        terminal = gmsh.option.getNumber("General.Terminal")
+        caller_model = gmsh.model.getCurrent()
+        build_model(geom, name=path.stem, verbose=verbose)
+        try:
+            gmsh.model.mesh.generate(2)
+            gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+            gmsh.option.setNumber("Mesh.Binary", 0)
+            gmsh.write(str(path))
+        finally:
+            gmsh.model.remove()
+            if not owns:
+                if caller_model in gmsh.model.list():
+                    gmsh.model.setCurrent(caller_model)
+                gmsh.option.setNumber("General.Terminal", terminal)
+    finally:
+        if owns:
+            gmsh.finalize()
+    return path
+
+
+def physical_names(path) -> dict[str, tuple[int, int]]:
+    """Physical names of an ASCII .msh file -> (dim, tag), from `$PhysicalNames`.
+
+    Pure text parsing: cheap, needs neither gmsh nor dolfinx.  A file without the
+    section gives an empty dict.
+    """
+    names: dict[str, tuple[int, int]] = {}
+    with open(path, "r", encoding="utf-8", errors="replace") as handle:
+        for line in handle:
+            if line.strip() == "$PhysicalNames":
+                break
+        else:
+            return names
+        count = int(next(handle).strip())
+        for _ in range(count):
+            dim, tag, name = next(handle).strip().split(maxsplit=2)
+            names[name.strip().strip('"')] = (int(dim), int(tag))
+        if next(handle).strip() != "$EndPhysicalNames":
+            raise ValueError(f"{path}: malformed $PhysicalNames section")
+    return names
+
+
+README_TEXT = """# Meshes
+
+`bin_hopper_full.msh` and `bin_hopper_half.msh` are the default plane bin-hopper
+meshes (`hopper_fenicsx.geometry.DEFAULT_MESHES`: full model and right half with a
+symmetry line), ASCII gmsh format 4.1. Regenerate them with
+`/usr/bin/python3 -m hopper_fenicsx.geometry --out meshes`.
+"""
+
+
+def write_default_meshes(out="meshes", verbose: bool = False) -> list[Path]:
+    """Write every mesh of DEFAULT_MESHES into `out` (plus a README.md)."""
+    out = Path(out)
+    out.mkdir(parents=True, exist_ok=True)
+    paths = [write_msh(geom, out / f"{name}.msh", verbose=verbose) for name, geom in DEFAULT_MESHES.items()]
+    (out / "README.md").write_text(README_TEXT, encoding="utf-8")
+    return paths
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="python3 -m hopper_fenicsx.geometry",
+        description="Regenerate the default bin-hopper meshes.",
+    )
+    parser.add_argument("--out", default="meshes", help="output directory (default: meshes)")
+    parser.add_argument("--verbose", action="store_true", help="show gmsh output")
+    args = parser.parse_args(argv)
+    for path in write_default_meshes(args.out, verbose=args.verbose):
+        print(path)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

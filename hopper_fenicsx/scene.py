@@ -1,0 +1,422 @@
+"""A scene is one run, described by a TOML file and held in frozen dataclasses.
+
+Every table of the file maps to one dataclass below; unknown keys, wrong types and values
+outside their physical range raise `SceneError` naming the dotted field, before anything is
+computed or written. `Scene.to_toml()` writes the fully resolved scene back out.
+"""
+from __future__ import annotations
+
+import dataclasses
+import math
+import tomllib
+import typing
+from dataclasses import dataclass, field
+from pathlib import Path
+
+from .errors import SceneError
+from .geometry import DEFAULT_MESHES, BinHopper
+
+PACKAGE_DIR = Path(__file__).resolve().parent
+SCENE_DIR = PACKAGE_DIR / "scenes"
+MESH_DIR = PACKAGE_DIR.parent / "meshes"
+
+
+def _require(condition: bool, field_name: str, message: str) -> None:
+    if not condition:
+        raise SceneError(field_name, message)
+
+
+@dataclass(frozen=True)
+class MeshSpec:
+    """Where the mesh comes from. An empty `file` means: the [geometry] bin-hopper."""
+    file: str = ""
+    script: str = ""  # a Python file whose build_model() makes a named 2-D gmsh model
+
+    def __post_init__(self):
+        _require(not (self.file and self.script), "mesh.file",
+                 "give either mesh.file or mesh.script, not both")
+
+
+@dataclass(frozen=True)
+class MaterialSpec:
+    model: str = "elastic"  # "elastic" | "mohr_coulomb"
+    rho: float = 1600.0  # kg/m3
+    E: float = 5.0e7  # Pa
+    nu: float = 0.3
+    phi: float = 30.0  # friction angle, degrees
+    psi: float = 0.0  # dilatancy angle, degrees
+    c: float = 0.0  # cohesion, Pa
+    viscosity: float = 0.0  # mu of the Newtonian viscous part, Pa s
+
+    def __post_init__(self):
+        _require(self.model in ("elastic", "mohr_coulomb"), "material.model",
+                 f"'{self.model}' is not one of elastic, mohr_coulomb")
+        _require(self.rho > 0, "material.rho", f"density must be > 0, got {self.rho}")
+        _require(self.E > 0, "material.E", f"Young's modulus must be > 0, got {self.E}")
+        _require(-1.0 < self.nu < 0.5, "material.nu",
+                 f"Poisson's ratio must lie in (-1, 0.5), got {self.nu}")
+        _require(0.0 <= self.phi < 90.0, "material.phi",
+                 f"friction angle must lie in [0, 90) degrees, got {self.phi}")
+        _require(0.0 <= self.psi <= self.phi, "material.psi",
+                 f"dilatancy angle must lie in [0, phi={self.phi}], got {self.psi}")
+        _require(self.c >= 0, "material.c", f"cohesion must be >= 0, got {self.c}")
+        _require(self.viscosity >= 0, "material.viscosity",
+                 f"viscosity must be >= 0, got {self.viscosity}")
+
+    @property
+    def lateral_pressure_ratio(self) -> float:
+        """K of confined elastic filling, nu / (1 - nu)."""
+        return self.nu / (1.0 - self.nu)
+
+
+@dataclass(frozen=True)
+class LoadingSpec:
+    gravity: float = 9.81  # m/s2, acting in -y
+    ramp_time: float = 1.0  # gravity grows linearly from 0 to full over this time
+    # Velocity-dependent terms: quasi-static scenes carry no inertia.
+    quasi_static: bool = True
+
+    def __post_init__(self):
+        _require(self.gravity >= 0, "loading.gravity", f"must be >= 0, got {self.gravity}")
+        _require(self.ramp_time >= 0, "loading.ramp_time", f"must be >= 0, got {self.ramp_time}")
+        _require(self.quasi_static, "loading.quasi_static",
+                 "dynamic scenes (inertia) are not available yet")
+
+    def gravity_at(self, t: float) -> float:
+        if self.ramp_time == 0:
+            return self.gravity
+        return self.gravity * min(1.0, t / self.ramp_time)
+
+
+@dataclass(frozen=True)
+class TimeSpec:
+    dt: float = 0.1
+    t_end: float = 1.0
+
+    def __post_init__(self):
+        _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")
+        _require(self.t_end > 0, "time.t_end", f"must be > 0, got {self.t_end}")
+
+    @property
+    def steps(self) -> int:
+        return max(1, int(math.ceil(self.t_end / self.dt - 1e-9)))
+
+
+@dataclass(frozen=True)
+class SolverSpec:
+    degree: int = 2  # velocity: Lagrange P1 or P2
+    jacobian: str = "frozen"  # "frozen": once per step (the paper); "newton": every iteration
+    max_iterations: int = 200
+    rtol: float = 1e-9  # on the residual norm, relative to the step's first residual
+    atol: float = 1e-11  # on the residual norm, relative to the fill's weight
+    penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
+    petsc: str = ""  # extra PETSc options, e.g. "-snes_type newtonls -snes_lag_jacobian 1"
+
+    def __post_init__(self):
+        _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
+        _require(self.jacobian in ("frozen", "newton"), "solver.jacobian",
+                 f"'{self.jacobian}' is not one of frozen, newton")
+        _require(self.max_iterations > 0, "solver.max_iterations", "must be > 0")
+        _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
+        _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")
+        _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
+
+
+@dataclass(frozen=True)
+class OutputSpec:
+    times: tuple[float, ...] = ()  # output times; the end time is always written
+    every: int = 0  # also write every this many steps (0: only at `times`)
+    xdmf: bool = True
+    figures: bool = True
+
+    def __post_init__(self):
+        _require(self.every >= 0, "output.every", f"must be >= 0, got {self.every}")
+        _require(all(t >= 0 for t in self.times), "output.times", "times must be >= 0")
+
+
+# --- boundary kinds -----------------------------------------------------------------------
+@dataclass(frozen=True)
+class Rigid:
+    """v = 0 (a closed gate, a clamped wall)."""
+    kind: str = "rigid"
+
+
+@dataclass(frozen=True)
+class Velocity:
+    """Prescribed velocity; each component a number or an expression in t, x, y."""
+    value: tuple = (0.0, 0.0)
+    kind: str = "velocity"
+
+
+@dataclass(frozen=True)
+class Traction:
+    """Prescribed traction: a normal pressure (compressive positive) plus a vector."""
+    pressure: float = 0.0
+    vector: tuple[float, ...] = (0.0, 0.0)
+    kind: str = "traction"
+
+
+@dataclass(frozen=True)
+class Slip:
+    """v.n = 0 without friction."""
+    kind: str = "slip"
+
+
+@dataclass(frozen=True)
+class Symmetry:
+    """A symmetry line of a half model: v.n = 0 without friction."""
+    kind: str = "symmetry"
+
+
+@dataclass(frozen=True)
+class Friction:
+    """v.n = 0 with Coulomb friction, |t_t| <= mu_w p_n."""
+    mu_w: float = 0.4
+    kind: str = "friction"
+
+
+BOUNDARY_KINDS = {cls.kind: cls for cls in (Rigid, Velocity, Traction, Slip, Symmetry, Friction)}
+BoundarySpec = typing.Union[Rigid, Velocity, Traction, Slip, Symmetry, Friction]
+
+
+def _validate_boundary(name: str, spec) -> None:
+    where = f"boundaries.{name}"
+    if isinstance(spec, Friction):
+        _require(spec.mu_w >= 0, f"{where}.mu_w", f"wall friction must be >= 0, got {spec.mu_w}")
+    if isinstance(spec, Velocity):
+        _require(len(spec.value) == 2, f"{where}.value", "needs two components [vx, vy]")
+        for v in spec.value:
+            _require(isinstance(v, (int, float, str)) and not isinstance(v, bool),
+                     f"{where}.value", f"component {v!r} is not a number or an expression")
+    if isinstance(spec, Traction):
+        _require(len(spec.vector) == 2, f"{where}.vector", "needs two components [tx, ty]")
+
+
+@dataclass(frozen=True)
+class Scene:
+    name: str = "scene"
+    description: str = ""
+    mesh: MeshSpec = field(default_factory=MeshSpec)
+    geometry: BinHopper = field(default_factory=BinHopper)
+    material: MaterialSpec = field(default_factory=MaterialSpec)
+    loading: LoadingSpec = field(default_factory=LoadingSpec)
+    time: TimeSpec = field(default_factory=TimeSpec)
+    solver: SolverSpec = field(default_factory=SolverSpec)
+    output: OutputSpec = field(default_factory=OutputSpec)
+    boundaries: dict = field(default_factory=dict)  # physical name -> boundary spec
+    base_dir: str = "."  # the scene file's folder: relative mesh paths start there
+
+    def __post_init__(self):
+        _require(bool(self.boundaries), "boundaries", "a scene needs at least one boundary")
+        for name, spec in self.boundaries.items():
+            _validate_boundary(name, spec)
+        if not self.mesh.file and not self.mesh.script:
+            bin_walls = [n for n, s in self.boundaries.items() if isinstance(s, Symmetry)]
+            if self.geometry.model == "full":
+                _require(not bin_walls, f"boundaries.{bin_walls[0]}" if bin_walls else "",
+                         "the full bin-hopper model has no symmetry line")
+
+    def replace(self, **changes) -> "Scene":
+        return dataclasses.replace(self, **changes)
+
+    # --- mesh ----------------------------------------------------------------------------
+    def stored_mesh_name(self) -> str | None:
+        """Name of the stored mesh in meshes/ that this scene's geometry is, if any."""
+        if self.mesh.file or self.mesh.script:
+            return None
+        for name, geom in DEFAULT_MESHES.items():
+            if geom == self.geometry:
+                return name
+        return None
+
+    def mesh_path(self) -> Path | None:
+        """The .msh this scene reads, or None if it must be generated."""
+        if self.mesh.file:
+            path = Path(self.mesh.file)
+            return path if path.is_absolute() else Path(self.base_dir) / path
+        stored = self.stored_mesh_name()
+        return MESH_DIR / f"{stored}.msh" if stored else None
+
+    def to_dict(self) -> dict:
+        out = {"name": self.name, "description": self.description}
+        for section in ("mesh", "geometry", "material", "loading", "time", "solver", "output"):
+            out[section] = dataclasses.asdict(getattr(self, section))
+        out["boundaries"] = {n: dataclasses.asdict(s) for n, s in self.boundaries.items()}
+        return out
+
+    def to_toml(self) -> str:
+        return dump_toml(self.to_dict())
+
+
+SECTIONS = {"mesh": MeshSpec, "geometry": BinHopper, "material": MaterialSpec,
+            "loading": LoadingSpec, "time": TimeSpec, "solver": SolverSpec,
+            "output": OutputSpec}
+
+
+# --- loading ------------------------------------------------------------------------------
+def _coerce(value, hint, where: str):
+    """Check `value` against a dataclass field's type hint; ints are accepted as floats."""
+    origin = typing.get_origin(hint)
+    if hint is float:
+        if isinstance(value, bool) or not isinstance(value, (int, float)):
+            raise SceneError(where, f"expected a number, got {value!r}")
+        if not math.isfinite(float(value)):
+            raise SceneError(where, f"expected a finite number, got {value!r}")
+        return float(value)
+    if hint is int:
+        if isinstance(value, bool) or not isinstance(value, int):
+            raise SceneError(where, f"expected an integer, got {value!r}")
+        return value
+    if hint is bool:
+        if not isinstance(value, bool):
+            raise SceneError(where, f"expected true or false, got {value!r}")
+        return value
+    if hint is str:
+        if not isinstance(value, str):
+            raise SceneError(where, f"expected a string, got {value!r}")
+        return value
+    if hint is tuple or origin is tuple:
+        if not isinstance(value, (list, tuple)):
+            raise SceneError(where, f"expected a list, got {value!r}")
+        args = typing.get_args(hint)
+        if args and args[0] is float:
+            return tuple(_coerce(v, float, where) for v in value)
+        return tuple(value)
+    return value
+
+
+def _build(cls, table, where: str):
+    if not isinstance(table, dict):
+        raise SceneError(where, f"expected a table, got {table!r}")
+    hints = typing.get_type_hints(cls)
+    names = {f.name for f in dataclasses.fields(cls)}
+    kwargs = {}
+    for key, value in table.items():
+        if key not in names:
+            raise SceneError(f"{where}.{key}",
+                             f"unknown key (known: {', '.join(sorted(names))})")
+        kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
+    try:
+        return cls(**kwargs)
+    except SceneError:
+        raise
+    except (TypeError, ValueError) as err:
+        raise SceneError(where, str(err)) from None
+
+
+def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
+    known = set(SECTIONS) | {"name", "description", "boundaries"}
+    for key in data:
+        if key not in known:
+            raise SceneError(key, f"unknown key (known: {', '.join(sorted(known))})")
+    kwargs = {}
+    for key in ("name", "description"):
+        if key in data:
+            kwargs[key] = _coerce(data[key], str, key)
+    for section, cls in SECTIONS.items():
+        if section in data:
+            kwargs[section] = _build(cls, data[section], section)
+    boundaries = {}
+    raw = data.get("boundaries", {})
+    if not isinstance(raw, dict):
+        raise SceneError("boundaries", "expected a table of named boundaries")
+    for name, table in raw.items():
+        where = f"boundaries.{name}"
+        if not isinstance(table, dict) or "kind" not in table:
+            raise SceneError(f"{where}.kind", "every boundary needs a kind "
+                             f"({', '.join(BOUNDARY_KINDS)})")
+        kind = table["kind"]
+        if kind not in BOUNDARY_KINDS:
+            raise SceneError(f"{where}.kind",
+                             f"'{kind}' is not one of {', '.join(BOUNDARY_KINDS)}")
+        boundaries[name] = _build(BOUNDARY_KINDS[kind], table, where)
+    kwargs["boundaries"] = boundaries
+    return Scene(base_dir=str(base_dir), **kwargs)
+
+
+def _parse_override(text: str) -> tuple[list[str], object]:
+    if "=" not in text:
+        raise SceneError(text, "an override reads KEY=VALUE, e.g. material.E=5e7")
+    key, raw = text.split("=", 1)
+    key = key.strip()
+    try:
+        value = tomllib.loads(f"v = {raw}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = raw.strip()  # a bare word is a string
+    return key.split("."), value
+
+
+def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
+    for text in overrides:
+        path, value = _parse_override(text)
+        table = data
+        for part in path[:-1]:
+            table = table.setdefault(part, {})
+            if not isinstance(table, dict):
+                raise SceneError(".".join(path), "is not inside a table")
+        table[path[-1]] = value
+    return data
+
+
+def builtin_scenes() -> list[str]:
+    return sorted(p.stem for p in SCENE_DIR.glob("*.toml"))
+
+
+def scene_file(name_or_path: str) -> Path:
+    path = Path(name_or_path)
+    if path.suffix == ".toml" or path.exists():
+        if not path.exists():
+            raise SceneError("scene", f"no scene file {path}")
+        return path
+    builtin = SCENE_DIR / f"{name_or_path}.toml"
+    if not builtin.exists():
+        raise SceneError("scene", f"'{name_or_path}' is neither a scene file nor a built-in "
+                         f"scene ({', '.join(builtin_scenes())})")
+    return builtin
+
+
+def load_scene(name_or_path: str, overrides: typing.Iterable[str] = ()) -> Scene:
+    """A built-in scene by name, or a TOML file, with KEY=VALUE overrides applied."""
+    path = scene_file(name_or_path)
+    try:
+        data = tomllib.loads(path.read_text())
+    except tomllib.TOMLDecodeError as err:
+        raise SceneError("scene", f"{path} is not valid TOML: {err}") from None
+    data = apply_overrides(data, overrides)
+    # Built-in scenes name meshes relative to the project; user scenes relative to themselves.
+    base = MESH_DIR.parent if path.parent == SCENE_DIR else path.parent
+    return scene_from_dict(data, base_dir=str(base))
+
+
+# --- writing ------------------------------------------------------------------------------
+def _toml_value(value) -> str:
+    if isinstance(value, bool):
+        return "true" if value else "false"
+    if isinstance(value, (int, float)):
+        return repr(value)
+    if isinstance(value, str):
+        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
+        return f'"{escaped}"'
+    if isinstance(value, (list, tuple)):
+        return "[" + ", ".join(_toml_value(v) for v in value) + "]"
+    if value is None:
+        raise TypeError("TOML has no null")
+    raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def dump_toml(data: dict, prefix: str = "") -> str:
+    """Minimal TOML writer for nested tables of scalars and lists (what scenes hold)."""
+    lines, tables = [], []
+    for key, value in data.items():
+        if isinstance(value, dict):
+            tables.append((key, value))
+        elif value is not None:
+            lines.append(f"{key} = {_toml_value(value)}")
+    out = "\n".join(lines)
+    for key, table in tables:
+        name = f"{prefix}{key}"
+        body = dump_toml(table, prefix=f"{name}.")
+        has_scalars = any(not isinstance(v, dict) for v in table.values())
+        header = f"[{name}]\n" if has_scalars or not table else ""
+        out += ("\n\n" if out else "") + header + body
+    return out.strip() + "\n"
