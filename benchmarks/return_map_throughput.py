@@ -5,7 +5,7 @@ Run with one core:  /usr/bin/python3 benchmarks/return_map_throughput.py
 The trial stresses are a realistic mix for a granular fill: compressive mean
 stress, random in-plane orientation, random zz, and a deviator scaled so that
 about half of the points violate the yield condition (those spread over the
-plane, edge and apex regions).
+plane, edge and apex regions); 2 % of the points are in tension (apex).
 """
 
 import os
@@ -31,7 +31,7 @@ from hopper_fenicsx.material import (  # noqa: E402
 
 
 def trial_cloud(n: int, mat: MohrCoulomb, rng: np.random.Generator) -> np.ndarray:
-    """n trial stresses, about half of them outside the yield surface."""
+    """n trial stresses, about half of them outside the yield surface, 2 % in tension."""
     p = -rng.uniform(20e3, 200e3, n)
     dev = rng.normal(size=(n, 4))
     dev[:, :3] -= dev[:, :3].mean(axis=1, keepdims=True)
@@ -43,7 +43,12 @@ def trial_cloud(n: int, mat: MohrCoulomb, rng: np.random.Generator) -> np.ndarra
     f1 = yield_function(base + dev, mat)
     t_root = -f0 / (f1 - f0)
     t = t_root * rng.uniform(0.5, 1.5, n)
-    return base + t[:, None] * dev
+    trial = base + t[:, None] * dev
+    # A few points in tension (a free surface opening up): apex returns.
+    k = n // 50
+    trial[:k, :3] = rng.uniform(0.0, 5e3, (k, 1))
+    trial[:k] += 1e3 * dev[:k]
+    return trial
 
 
 def best_of(fn, repeats):

@@ -29,9 +29,16 @@ def quadrature_degree(velocity_degree: int) -> int:
     return max(1, 2 * (velocity_degree - 1))
 
 
-def facet_quadrature_degree(velocity_degree: int) -> int:
-    """Wall terms pair a P_k displacement with a P_k test function: exact at 2k."""
-    return 2 * velocity_degree
+def facet_quadrature_metadata(velocity_degree: int) -> dict:
+    """Boundary integrals use the Gauss-Lobatto rule whose points are the P_k nodes of the
+    facet (Simpson for P2, trapezoid for P1).
+
+    The wall's friction return then happens exactly at the nodes where its history is stored
+    and its stations are reported, so a converged state committed as history is still in
+    equilibrium (a Gauss rule would re-project the history and leave a residual at corners).
+    The rule is exact to degree 2k - 1, enough for a P_k traction times a constant.
+    """
+    return {"quadrature_rule": "GLL", "quadrature_degree": 2 * velocity_degree - 1}
 
 
 def as_tensor2(s):
@@ -85,9 +92,8 @@ class FormContext:
                            metadata={"quadrature_degree": degree, "quadrature_scheme": "default"})
 
     def ds(self, name: str):
-        degree = facet_quadrature_degree(self.velocity_degree)
         measure = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
-                              metadata={"quadrature_degree": degree})
+                              metadata=facet_quadrature_metadata(self.velocity_degree))
         return measure(self.boundary_ids[name])
 
     @property
@@ -163,7 +169,8 @@ def lumped_projection(expression, space, dx, name: str = ""):
         vec = dolfinx.fem.petsc.assemble_vector(numerator)
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         vec.pointwiseDivide(vec, denominator)
-        n = target.x.index_map.size_local * target.x.block_size
+        dofmap = space.dofmap
+        n = dofmap.index_map.size_local * dofmap.index_map_bs
         target.x.array[:n] = vec.array_r[:n]
         target.x.scatter_forward()
         vec.destroy()

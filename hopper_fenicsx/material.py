@@ -317,7 +317,9 @@ def _constants(mat: MohrCoulomb) -> _Constants:
     A = a_main @ d_principal(b_main)  # = 4 lam sphi spsi + 4 G (1 + sphi spsi) > 0
     Bc = a_main @ d_principal(b_c)
     Be = a_main @ d_principal(b_e)
-    # A + B > 0 and A + B' > 0 for any admissible nu, phi, psi (see tests).
+    # Never zero, so no guard is needed (Tresca and phi -> 90 included):
+    # A + Bc = 8 K sphi spsi + 2 G (3 - sphi - spsi + sphi spsi / 3) > 0,
+    # A + Be = 8 K sphi spsi + 2 G (3 + sphi + spsi + sphi spsi / 3) > 0.
     db = d_principal(b_main)
 
     eye = np.eye(3)
@@ -326,8 +328,8 @@ def _constants(mat: MohrCoulomb) -> _Constants:
     # whose driving force is f_main + f_neighbour.
     j_edge_c = eye - np.outer(d_principal(b_main + b_c), a_main + a_c) / (2 * (A + Bc))
     j_edge_e = eye - np.outer(d_principal(b_main + b_e), a_main + a_e) / (2 * (A + Be))
-    # The explicit projections above are exact up to rounding; make the edge
-    # equality exact in the Jacobian as it is in the stress.
+    # The two rows of the equal pair agree analytically; average them so the
+    # equality is exact in floating point, as it is in the returned stress.
     j_edge_c[[0, 1]] = 0.5 * (j_edge_c[0] + j_edge_c[1])
     j_edge_e[[1, 2]] = 0.5 * (j_edge_e[1] + j_edge_e[2])
     sorted_jac = [eye, j_plane, j_edge_c, j_edge_e, np.zeros((3, 3))]
@@ -414,17 +416,32 @@ class _Solution(NamedTuple):
     s2: np.ndarray
 
 
-def _solve(trial: np.ndarray, mat: MohrCoulomb):
-    k = _constants(mat)
-    sxx, syy, szz, sxy = trial[:, 0], trial[:, 1], trial[:, 2], trial[:, 3]
+def _in_plane_radius(sxx, syy, sxy):
+    """Mean and radius of the in-plane Mohr circle: p, q = m +- r."""
     m = 0.5 * (sxx + syy)
-    r = 0.5 * (sxx - syy)
-    np.hypot(r, sxy, out=r)
+    dx = 0.5 * (sxx - syy)
+    # sqrt of squares rather than hypot: 6x faster, and stresses in Pa are
+    # nowhere near the 1e154 where the squares would overflow.
+    r = np.sqrt(dx * dx + sxy * sxy)
+    return m, r
+
+
+def _solve(trial: np.ndarray, mat: MohrCoulomb):
+    """Return map on the (N, 4) trial states.
+
+    Returns (stress, region, idx, trial_sub, details): idx are the
+    non-elastic points, trial_sub = trial[idx], and details() builds what
+    the tangent needs on that subset (None when every point is elastic).
+    """
+    k = _constants(mat)
+    szz = trial[:, 2]
+    m, r = _in_plane_radius(trial[:, 0], trial[:, 1], trial[:, 3])
     p = m + r
     q = np.subtract(m, r, out=m)
     s1 = np.maximum(p, szz)
     s3 = np.minimum(q, szz)
-    f = (s1 - s3) + (s1 + s3) * k.sphi
+    f = s1 - s3
+    f += (s1 + s3) * k.sphi
     f -= k.kc
     active = f > 0.0
     if k.cutoff is not None:
@@ -434,11 +451,19 @@ def _solve(trial: np.ndarray, mat: MohrCoulomb):
     stress = trial.copy()
     region = np.zeros(trial.shape[0], dtype=np.int8)
     if idx.size == 0:
-        return stress, region, None
+        return stress, region, idx, trial[idx], None
 
-    P, Q, Z, F = p[idx], q[idx], szz[idx], f[idx]
-    S1, S3 = s1[idx], s3[idx]
+    # One gather of the active rows; recomputing the principal values there
+    # is cheaper than gathering each intermediate array.
+    sub = trial[idx]
+    sxx, syy, Z, sxy = sub[:, 0], sub[:, 1], sub[:, 2], sub[:, 3]
+    M, R = _in_plane_radius(sxx, syy, sxy)
+    P = M + R
+    Q = M - R
+    S1 = np.maximum(P, Z)
+    S3 = np.minimum(Q, Z)
     S2 = np.maximum(Q, np.minimum(P, Z))
+    F = f[idx]
     hi = Z >= P
     lo = Z < Q
     if k.cutoff is None:
@@ -464,18 +489,17 @@ def _solve(trial: np.ndarray, mat: MohrCoulomb):
         reg[clipped.any(axis=1)] = TENSION_CUTOFF
 
     # Rebuild the in-plane block with the trial eigenvectors:
-    # sigma = m I + r [[cos 2t, sin 2t], [sin 2t, -cos 2t]].
-    Rr = r[idx]
-    with np.errstate(divide="ignore", invalid="ignore"):
-        inv_r = 1.0 / Rr
-    zero = Rr == 0.0
+    # sigma = m I + r [[cos 2t, sin 2t], [sin 2t, -cos 2t]], where
+    # (cos 2t, sin 2t) = ((sxx - syy)/2, sxy) / r; for r = 0 any t will do.
+    zero = R == 0.0
+    inv_r = 1.0 / np.where(zero, 1.0, R)
     inv_r[zero] = 0.0
-    c2 = (sxx[idx] - syy[idx]) * (0.5 * inv_r)
-    s2 = sxy[idx] * inv_r
+    c2 = (sxx - syy) * (0.5 * inv_r)
     c2[zero] = 1.0
+    s2 = sxy * inv_r
     ms = 0.5 * (sp + sq)
     rs = 0.5 * (sp - sq)
-    out = np.empty((idx.size, 4))
+    out = np.empty_like(sub)
     rc = rs * c2
     np.add(ms, rc, out=out[:, 0])
     np.subtract(ms, rc, out=out[:, 1])
@@ -487,12 +511,11 @@ def _solve(trial: np.ndarray, mat: MohrCoulomb):
     def details():
         case = np.where(hi, 0, np.where(lo, 2, 1)).astype(np.int8)
         scale = np.maximum(np.abs(S1), np.abs(S3))
-        with np.errstate(divide="ignore", invalid="ignore"):
-            ratio = rs * inv_r
-        ratio[Rr <= _SPIN_GAP * scale] = np.nan
+        ratio = rs * inv_r
+        ratio[R <= _SPIN_GAP * scale] = np.nan
         return _Solution(idx, base_region, case, clipped, ratio, c2, s2)
 
-    return stress, region, details
+    return stress, region, idx, sub, details
 
 
 def return_map(trial_stress, material: MohrCoulomb) -> ReturnResult:
@@ -502,15 +525,18 @@ def return_map(trial_stress, material: MohrCoulomb) -> ReturnResult:
     ``f(trial) <= 0`` (and below the tension cut-off) are returned unchanged.
     """
     trial = _as_states(trial_stress, "trial_stress")
-    stress, region, _ = _solve(trial, material)
+    stress, region, idx, sub, _ = _solve(trial, material)
     yielded = region != ELASTIC
     plastic = np.zeros_like(trial)
     eq = np.zeros(trial.shape[0])
-    idx = np.flatnonzero(yielded)
     if idx.size:
-        ep = (trial[idx] - stress[idx]) @ _constants(material).C.T
+        ep = sub
+        ep -= stress[idx]
+        ep = ep @ _constants(material).C.T
         plastic[idx] = ep
-        eq[idx] = np.sqrt((2.0 / 3.0) * np.einsum("ij,ij,j->i", ep, ep, _W))
+        sq = ep * ep
+        sq[:, 3] *= 2.0  # tensor shear counts twice in e:e
+        eq[idx] = np.sqrt((2.0 / 3.0) * sq.sum(axis=1))
     return ReturnResult(stress, yielded, plastic, eq, region)
 
 
@@ -529,33 +555,39 @@ def consistent_tangent(trial_stress, material: MohrCoulomb) -> np.ndarray:
     k = _constants(material)
     n = trial.shape[0]
     tangent = np.broadcast_to(k.D, (n, 4, 4)).copy()
-    _, _, details = _solve(trial, material)
+    *_, details = _solve(trial, material)
     if details is None:
         return tangent
     sol = details()
     M = sol.idx.size
-    J = k.jac[sol.region, sol.case]  # (M, 3, 3) in (p, q, z) order
+    # Principal Jacobian in (p, q, z) order, bordered by the spin term so
+    # that one product chain gives the whole of dR/dtrial.
+    J = np.zeros((M, 4, 4))
+    J[:, :3, :3] = k.jac[sol.region, sol.case]
     if sol.clipped is not None:
-        J[sol.clipped] = 0.0
-    theta = np.where(np.isnan(sol.gap_ratio), J[:, 0, 0] - J[:, 0, 1], sol.gap_ratio)
+        J[:, :3, :3][sol.clipped] = 0.0
+    ratio = sol.gap_ratio
+    limit = np.isnan(ratio)
+    ratio[limit] = J[limit, 0, 0] - J[limit, 0, 1]
+    J[:, 3, 3] = 2.0 * ratio
 
     c2, s2 = sol.c2, sol.s2
-    # Eigen-projectors of the trial in-plane eigenvectors as 4-vectors:
-    # e_p e_p, e_q e_q, zz, and sym(e_p e_q).
-    basis = np.zeros((M, 3, 4))
+    # Rows: e_p e_p, e_q e_q, zz, sym(e_p e_q) as 4-vectors, e_p and e_q the
+    # trial in-plane eigenvectors.  The first three are the eigenprojectors;
+    # the last carries the in-plane shear of the eigenframe.
+    basis = np.zeros((M, 4, 4))
     basis[:, 0, 0] = basis[:, 1, 1] = 0.5 * (1 + c2)
     basis[:, 0, 1] = basis[:, 1, 0] = 0.5 * (1 - c2)
     basis[:, 0, 3] = 0.5 * s2
     basis[:, 1, 3] = -0.5 * s2
     basis[:, 2, 2] = 1.0
-    shear = np.zeros((M, 4))
-    shear[:, 0] = -0.5 * s2
-    shear[:, 1] = 0.5 * s2
-    shear[:, 3] = 0.5 * c2
-    # dR/dtrial = sum_ij J_ij M_i (x) (W M_j) + 2 theta M_pq (x) (W M_pq)
+    basis[:, 3, 0] = -0.5 * s2
+    basis[:, 3, 1] = 0.5 * s2
+    basis[:, 3, 3] = 0.5 * c2
+    # dR/dtrial = sum_ij J_ij B_i (x) (W B_j): the W-weighted contraction
+    # picks the eigenframe components of the trial increment.
     dR = np.matmul(basis.transpose(0, 2, 1), np.matmul(J, basis * _W))
-    dR += (2.0 * theta)[:, None, None] * shear[:, :, None] * (shear * _W)[:, None, :]
-    tangent[sol.idx] = dR @ k.D
+    tangent[sol.idx] = (dR.reshape(-1, 4) @ k.D).reshape(M, 4, 4)
     return tangent
 
 
@@ -602,8 +634,9 @@ def jaumann_update(stress, grad_v, dt) -> np.ndarray:
     With ``v = omega (-y, x)`` (counter-clockwise), ``w = [[0, -omega],
     [omega, 0]]`` and the principal axes of s turn counter-clockwise with the
     body.  Forward Euler: first-order accurate; it does not preserve the
-    invariants exactly (the in-plane trace is kept, the deviator grows by a
-    factor ``1 + (2 omega dt)^2`` per step).  zz is untouched.
+    invariants exactly (the in-plane trace is kept exactly, the squared norm
+    of the in-plane deviator grows by ``1 + (2 omega dt)^2`` per step, so a
+    fixed rotation angle drifts as O(dt)).  zz is untouched.
     ``dt`` is a scalar or an (N,) array.
     """
     s = _as_states(stress)

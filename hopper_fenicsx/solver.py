@@ -191,10 +191,12 @@ def simulate(problem, on_output=None, log=print) -> RunRecord:
                             "jacobian_assemblies": result.jacobian_assemblies,
                             "seconds": result.seconds})
             if not result.converged:
-                raise SolverError(
+                error = SolverError(
                     f"step {step} (t = {t_next:.6g} s, dt = {t_next - t:.3g} s) did not "
                     f"converge: {result.reason} after {result.iterations} iterations, "
                     f"residual {result.residual:.3e}")
+                error.history = history
+                raise error
             problem.commit()
             t = t_next
             log(f"step {step:4d}  t = {t:8.4f} s  iterations {result.iterations:3d}  "

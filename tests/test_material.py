@@ -312,10 +312,16 @@ def test_edges_and_apex_with_equal_principal_values(c):
                     continue
                 assert abs(f) <= 1e-10 * 4e5
                 sp = principal_stresses(s)[0]
-                if expected == EDGE_COMPRESSION:
-                    assert sp[0] - sp[1] <= 1e-9 * 4e5 and sp[1] > sp[2]
-                elif expected == EDGE_EXTENSION:
-                    assert sp[1] - sp[2] <= 1e-9 * 4e5 and sp[0] > sp[1]
+                if expected in (EDGE_COMPRESSION, EDGE_EXTENSION):
+                    if expected == EDGE_COMPRESSION:
+                        assert sp[0] - sp[1] <= 1e-9 * 4e5 and sp[1] > sp[2]
+                    else:
+                        assert sp[1] - sp[2] <= 1e-9 * 4e5 and sp[0] > sp[1]
+                    # Correct, not just admissible: the flow rule holds with
+                    # two non-negative multipliers.
+                    dg, resid = principal_multipliers(np.array([sorted(principal, reverse=True)]),
+                                                      sp[None], mat, expected)
+                    assert resid[0] < 1e-9 and dg.min() >= 0
                 else:
                     if c == 0.0:
                         assert np.all(s == 0.0)  # exactly zero, not smoothed
@@ -675,3 +681,18 @@ def test_jaumann_sign_matches_exact_small_rotation():
     np.testing.assert_allclose(step, exact, rtol=1e-5, atol=1e-12)
     # A symmetric gradient (pure stretching) has no spin and changes nothing.
     np.testing.assert_array_equal(jaumann_update(s0, np.array([[[1.0, 2.0], [2.0, -1.0]]]), dt), s0)
+
+
+# --------------------------------------------------------------------------
+# shapes
+
+
+def test_empty_and_malformed_input():
+    mat = sand()
+    res = return_map(np.zeros((0, 4)), mat)
+    assert res.stress.shape == (0, 4) and res.region.shape == (0,)
+    assert consistent_tangent(np.zeros((0, 4)), mat).shape == (0, 4, 4)
+    with pytest.raises(ValueError):
+        return_map(np.zeros(4), mat)
+    with pytest.raises(ValueError):
+        viscous_stress(np.zeros((3, 3)), 1.0)

@@ -1,0 +1,261 @@
+"""What a run writes: the output contract of `run.py SCENE -o DIR`.
+
+A run writes into a staging folder next to DIR and moves it into place only when it
+succeeds, so a failed run never overwrites earlier output; a failed run's partial output is
+kept as DIR.failed. Only rank 0 touches the file system (XDMF is collective, by dolfinx).
+"""
+from __future__ import annotations
+
+import csv
+import json
+import shutil
+from pathlib import Path
+
+import dolfinx.fem
+import numpy as np
+
+from . import compat, forms
+from .references import janssen_pressure
+
+WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip"]
+HISTORY_COLUMNS = ["step", "time", "dt", "iterations", "residual", "converged",
+                   "jacobian_assemblies", "seconds"]
+
+
+class StagedDirectory:
+    """DIR.partial while running; DIR on success (replacing the old one); DIR.failed else."""
+
+    def __init__(self, target: Path, comm):
+        self.target, self.comm = Path(target), comm
+        self.path = self.target.with_name(self.target.name + ".partial")
+        if comm.rank == 0:
+            if self.path.exists():
+                shutil.rmtree(self.path)
+            (self.path / "figures").mkdir(parents=True)
+        comm.Barrier()
+
+    def succeed(self) -> Path:
+        self.comm.Barrier()
+        if self.comm.rank == 0:
+            old = self.target.with_name(self.target.name + ".old")
+            if self.target.exists():
+                self.target.rename(old)
+            self.path.rename(self.target)
+            if old.exists():
+                shutil.rmtree(old)
+        self.comm.Barrier()
+        return self.target
+
+    def fail(self) -> Path:
+        failed = self.target.with_name(self.target.name + ".failed")
+        self.comm.Barrier()
+        if self.comm.rank == 0:
+            if failed.exists():
+                shutil.rmtree(failed)
+            self.path.rename(failed)
+        self.comm.Barrier()
+        return failed
+
+
+class FieldWriter:
+    """fields.xdmf: velocity (P1), stress components and mean pressure (cell averages)."""
+
+    def __init__(self, problem, path: Path):
+        mesh = problem.mesh
+        self.problem = problem
+        self.file = compat.xdmf_file(mesh.comm, path, "w")
+        self.file.write_mesh(mesh)
+        self.velocity = dolfinx.fem.Function(compat.vector_space(mesh, 1), name="velocity")
+        cell_space = compat.scalar_space(mesh, "DG", 0)
+        names = ["stress_xx", "stress_yy", "stress_zz", "stress_xy"]
+        self.components = [dolfinx.fem.Function(cell_space, name=n) for n in names]
+        self.pressure = dolfinx.fem.Function(cell_space, name="mean_pressure")
+        self.stress, self._project = forms.lumped_projection(
+            problem.stress_n, compat.tensor_dg_space(mesh, 0, 4), problem.ctx.dx)
+
+    def write(self, t: float):
+        self.velocity.interpolate(self.problem.v)
+        values = self._project().x.array.reshape(-1, 4)
+        for i, component in enumerate(self.components):
+            component.x.array[:] = values[:, i]
+        self.pressure.x.array[:] = -values[:, :3].sum(axis=1) / 3.0
+        for function in [self.velocity, *self.components, self.pressure]:
+            self.file.write_function(function, t)
+
+    def close(self):
+        self.file.close()
+
+
+class WallStations:
+    """Wall pressures at the wall nodes, gathered to rank 0 with arc length from the top."""
+
+    def __init__(self, problem):
+        self.problem = problem
+        self.comm = problem.comm
+        self.segments = {w.name: self._gather_segments(w) for w in problem.walls}
+
+    def _gather_segments(self, wall):
+        """End points of the wall's facets (owned facets only), on rank 0."""
+        ctx = self.problem.ctx
+        tags = ctx.facet_tags
+        owned = ctx.mesh.topology.index_map(1).size_local
+        facets = tags.indices[(tags.values == ctx.boundary_ids[wall.name]) & (tags.indices < owned)]
+        coords = ctx.V.tabulate_dof_coordinates()
+        segments = []
+        for facet in facets:
+            nodes = coords[dolfinx.fem.locate_dofs_topological(ctx.V, 1, np.array([facet]))]
+            gaps = np.linalg.norm(nodes[:, None, :2] - nodes[None, :, :2], axis=2)
+            a, b = np.unravel_index(np.argmax(gaps), gaps.shape)
+            segments.append(np.concatenate([nodes[a, :2], nodes[b, :2]]))
+        gathered = self.comm.gather(np.array(segments).reshape(-1, 4), root=0)
+        return _arc_lengths(np.vstack(gathered)) if self.comm.rank == 0 else None
+
+    def rows(self, t: float) -> list[dict]:
+        """One dict per wall station, on rank 0 (empty elsewhere)."""
+        out = []
+        for wall in self.problem.walls:
+            values = wall.station_values()
+            local = np.column_stack([values[k].astype(float) for k in
+                                     ("x", "y", "p_n", "tau", "v_n", "v_t", "slip")])
+            gathered = self.comm.gather(local, root=0)
+            if self.comm.rank != 0:
+                continue
+            table = np.vstack(gathered)
+            s = _station_arc_length(table[:, :2], self.segments[wall.name])
+            order = np.lexsort((table[:, 0], s))
+            for i in order:
+                x, y, p_n, tau, v_n, v_t, slip = table[i]
+                out.append({"time": t, "wall": wall.name, "x": x, "y": y, "s": s[i],
+                            "p_n": p_n, "tau": tau, "v_n": v_n, "v_t": v_t, "slip": int(slip)})
+        return out
+
+
+def _arc_lengths(segments: np.ndarray) -> np.ndarray:
+    """Per segment [xa, ya, xb, yb, s_a, s_b]: arc length from the top end of its chain.
+
+    Segments sharing end points form chains (a full model's two bin walls are two chains);
+    each chain is walked from its higher end.
+    """
+    key = lambda p: (round(p[0], 9), round(p[1], 9))  # noqa: E731
+    ends = {}
+    for i, seg in enumerate(segments):
+        for side in (0, 1):
+            ends.setdefault(key(seg[2 * side:2 * side + 2]), []).append((i, side))
+    result = np.zeros((len(segments), 6))
+    result[:, :4] = segments
+    done = np.zeros(len(segments), bool)
+    while not done.all():
+        # Start a chain at the highest free end point of the remaining segments.
+        candidates = [(p, refs) for p, refs in ends.items()
+                      if any(not done[i] for i, _ in refs)]
+        free_ends = [(p, r) for p, r in candidates if sum(not done[i] for i, _ in r) == 1]
+        point, _ = max(free_ends or candidates, key=lambda item: (item[0][1], -item[0][0]))
+        s = 0.0
+        while True:
+            nxt = [(i, side) for i, side in ends[point] if not done[i]]
+            if not nxt:
+                break
+            i, side = nxt[0]
+            a = segments[i, 2 * side:2 * side + 2]
+            b = segments[i, 2 * (1 - side):2 * (1 - side) + 2]
+            length = float(np.linalg.norm(b - a))
+            result[i, 4 + side], result[i, 5 - side] = s, s + length
+            done[i] = True
+            s += length
+            point = key(b)
+    return result
+
+
+def _station_arc_length(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Arc length of each station from the segment it lies on."""
+    a, b = segments[:, 0:2], segments[:, 2:4]
+    ab = b - a
+    lengths = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
+    rel = points[:, None, :] - a[None, :, :]
+    tt = np.clip(np.einsum("kij,ij->ki", rel, ab) / lengths, 0.0, 1.0)
+    foot = a[None] + tt[..., None] * ab[None]
+    nearest = np.argmin(np.linalg.norm(points[:, None, :] - foot, axis=2), axis=1)
+    k = np.arange(len(points))
+    s_a, s_b = segments[nearest, 4], segments[nearest, 5]
+    return s_a + tt[k, nearest] * (s_b - s_a)
+
+
+def write_csv(path: Path, columns: list[str], rows: list[dict]) -> None:
+    with open(path, "w", newline="") as handle:
+        writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
+        writer.writeheader()
+        for row in rows:
+            writer.writerow({k: _fmt(v) for k, v in row.items()})
+
+
+def _fmt(value):
+    if isinstance(value, float):
+        return f"{value:.10g}"
+    return value
+
+
+def read_csv(path: Path) -> list[dict]:
+    with open(path) as handle:
+        rows = list(csv.DictReader(handle))
+    for row in rows:
+        for key, value in row.items():
+            try:
+                row[key] = float(value)
+            except (TypeError, ValueError):
+                pass
+    return rows
+
+
+def write_json(path: Path, data: dict) -> None:
+    Path(path).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
+    """Normal pressure and wall shear against height on each wall; Janssen on the bin wall."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    walls = [w for w in ("bin_wall", "hopper_wall") if any(r["wall"] == w for r in rows)]
+    walls += sorted({r["wall"] for r in rows} - set(walls))
+    if not walls:
+        return
+    times = sorted({r["time"] for r in rows})
+    fig, axes = plt.subplots(1, len(walls), figsize=(5.2 * len(walls), 5.5), squeeze=False)
+    for ax, wall in zip(axes[0], walls):
+        for k, t in enumerate(times):
+            sel = [r for r in rows if r["wall"] == wall and r["time"] == t]
+            sel.sort(key=lambda r: r["y"])
+            y = np.array([r["y"] for r in sel])
+            shade = 0.35 + 0.65 * (k + 1) / len(times)
+            label = f"t = {t:g} s" if len(times) > 1 else ""
+            ax.plot(np.array([r["p_n"] for r in sel]) / 1e3, y, ".", ms=3,
+                    color=(0.1, 0.3, shade), label=f"$p_n$ {label}")
+            ax.plot(np.array([r["tau"] for r in sel]) / 1e3, y, "x", ms=3,
+                    color=(shade, 0.4, 0.1), label=fr"$\tau$ {label}")
+        spec = scene.boundaries.get(wall)
+        if wall == "bin_wall" and getattr(spec, "mu_w", 0) > 0 and not scene.mesh.file:
+            geometry, material = scene.geometry, scene.material
+            y = np.linspace(geometry.transition_y, geometry.top_y, 100)
+            K = material.lateral_pressure_ratio
+            p = janssen_pressure(geometry.top_y - y, material.rho, scene.loading.gravity,
+                                 geometry.bin_width / 2, spec.mu_w, K)
+            ax.plot(p / 1e3, y, "k-", lw=1.2, label=f"Janssen, K = {K:.3f}")
+            ax.plot(spec.mu_w * p / 1e3, y, "k--", lw=1.0, label=r"Janssen $\mu_w p$")
+        ax.set_title(wall.replace("_", " "))
+        ax.set_xlabel("wall traction (kPa)")
+        ax.set_ylabel("height y (m)")
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7, loc="best")
+        # The re-entrant bin-hopper corner carries a stress singularity: scale the axis to
+        # the wall's bulk and note the clipped peak instead of letting it flatten the curve.
+        values = np.array([r["p_n"] for r in rows if r["wall"] == wall])
+        high = max(np.percentile(values, 95), 1e-9)
+        if values.max() > 1.5 * high:
+            ax.set_xlim(-0.05 * high / 1e3, 1.5 * high / 1e3)
+            ax.annotate(f"corner peak {values.max() / 1e3:.0f} kPa (off scale)",
+                        xy=(0.98, 0.02), xycoords="axes fraction", ha="right", fontsize=7)
+    fig.suptitle(f"{scene.name}: wall pressures")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)

@@ -1,0 +1,156 @@
+"""Run a scene end to end and write the output contract; `run.py` is a thin layer over this.
+
+    from hopper_fenicsx import load_scene, run_scene
+    result = run_scene(load_scene("fill", ["material.E=5e7"]), "results/fill")
+    result.summary["equilibrium_error"], result.wall_rows[:3]
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+from mpi4py import MPI
+
+from . import compat, io
+from .errors import SceneError, SolverError
+from .problem import Problem, check_mesh_names, prepare_mesh_file
+from .scene import Scene, builtin_scenes, load_scene
+from .solver import simulate
+
+
+@dataclass
+class RunResult:
+    directory: Path
+    summary: dict
+    wall_rows: list  # rank 0 only (empty elsewhere)
+    history: list
+    problem: Problem
+
+
+def _rank0_print(comm):
+    def log(*args, **kwargs):
+        if comm.rank == 0:
+            print(*args, **kwargs, flush=True)
+    return log
+
+
+def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
+    """Everything that can be checked before any output exists: the mesh and its names."""
+    mesh_file = None
+    error = None
+    if comm.rank == 0:
+        try:
+            mesh_file = prepare_mesh_file(scene)
+            check_mesh_names(scene, mesh_file)
+        except SceneError as err:
+            error = err
+    error = comm.bcast(error, root=0)
+    if error is not None:
+        raise error
+    return Path(comm.bcast(mesh_file, root=0))
+
+
+def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False) -> RunResult:
+    """Run `scene` and write fields, wall pressures, history and summary into `directory`.
+
+    Raises SceneError before anything is written, SolverError (after keeping the partial
+    output as DIRECTORY.failed) if a step does not converge.
+    """
+    log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
+    start = time.perf_counter()
+    mesh_file = validate(scene, comm)
+    problem = Problem(scene, comm, mesh_file=mesh_file)
+    staged = io.StagedDirectory(Path(directory), comm)
+    out = staged.path
+    if comm.rank == 0:
+        (out / "scene.toml").write_text(scene.to_toml())
+    log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
+        f"terms: {', '.join(problem.term_names())}")
+
+    fields = io.FieldWriter(problem, out / "fields.xdmf") if scene.output.xdmf else None
+    stations = io.WallStations(problem)
+    wall_rows: list = []
+
+    def on_output(t):
+        with problem.committed_state():
+            wall_rows.extend(stations.rows(t))
+            if fields is not None:
+                fields.write(t)
+        if comm.rank == 0:
+            io.write_csv(out / "wall_pressure.csv", io.WALL_COLUMNS, wall_rows)
+
+    try:
+        record = simulate(problem, on_output=on_output, log=log)
+    except SolverError as err:
+        if fields is not None:
+            fields.close()
+        if comm.rank == 0:
+            io.write_csv(out / "history.csv", io.HISTORY_COLUMNS, getattr(err, "history", []))
+        failed = staged.fail()
+        err.args = (f"{err.args[0]}; output up to the last good step is in {failed}",)
+        raise
+    if fields is not None:
+        fields.close()
+
+    with problem.committed_state():
+        weight = problem.weight()
+        reactions = problem.vertical_reactions()
+    total = sum(reactions.values())
+    summary = {
+        "scene": scene.name, "dofs": problem.dofs, "ranks": comm.size,
+        "runtime_s": time.perf_counter() - start, "solve_time_s": record.runtime_s,
+        "steps": len(record.history), "iterations": record.iterations,
+        "jacobian_assemblies": record.jacobian_assemblies,
+        "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
+        "equilibrium_error": abs(total - weight) / weight if weight > 0 else 0.0,
+        "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
+        "velocity_degree": scene.solver.degree,
+    }
+    if comm.rank == 0:
+        io.write_csv(out / "history.csv", io.HISTORY_COLUMNS, record.history)
+        io.write_json(out / "summary.json", summary)
+        if scene.output.figures:
+            io.plot_wall_pressure(out / "figures" / "wall_pressure.png", wall_rows, scene)
+    final = staged.succeed()
+    log(f"{scene.name}: {len(record.history)} steps, {record.iterations} iterations, "
+        f"{record.jacobian_assemblies} Jacobian assemblies, {summary['runtime_s']:.1f} s; "
+        f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
+    return RunResult(final, summary, wall_rows, record.history, problem)
+
+
+def main(argv=None) -> int:
+    parser = argparse.ArgumentParser(
+        prog="run.py", description="Simulate granular filling/discharge of a bin-hopper.")
+    parser.add_argument("scene", help=f"a scene file or a built-in scene "
+                        f"({', '.join(builtin_scenes())})")
+    parser.add_argument("-o", "--output", help="output folder (default: results/SCENE)")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="override a scene field, e.g. material.E=5e7")
+    parser.add_argument("--petsc", default=None,
+                        help='extra PETSc options, e.g. "-snes_type newtonls -snes_lag_jacobian 1"')
+    parser.add_argument("-q", "--quiet", action="store_true")
+    args = parser.parse_args(argv)
+    comm = MPI.COMM_WORLD
+
+    def fail(status, message):
+        if comm.rank == 0:
+            print(f"error: {message}", file=sys.stderr, flush=True)
+        return status
+
+    try:
+        overrides = list(args.overrides)
+        scene = load_scene(args.scene, overrides)
+        if args.petsc is not None:
+            petsc = f"{scene.solver.petsc} {args.petsc}".strip()
+            scene = scene.replace(solver=scene.solver.__class__(
+                **{**scene.solver.__dict__, "petsc": petsc}))
+        output = Path(args.output or Path("results") / scene.name)
+        run_scene(scene, output, comm, quiet=args.quiet)
+    except SceneError as err:
+        return fail(2, str(err))
+    except SolverError as err:
+        return fail(1, str(err))
+    return 0
