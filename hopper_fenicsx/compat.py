@@ -64,6 +64,12 @@ def quadrature_space(mesh, degree: int, size: int):
     return dolfinx.fem.functionspace(mesh, element)
 
 
+def interpolation_points(space) -> np.ndarray:
+    """Reference interpolation points of a (Basix) Lagrange space."""
+    points = space.element.interpolation_points
+    return points() if callable(points) else points
+
+
 def quadrature_points(mesh, degree: int) -> np.ndarray:
     """Reference points of the default rule, the ones a quadrature space of `degree` uses."""
     import basix

@@ -6,7 +6,10 @@ class SceneError(ValueError):
 
     def __init__(self, field: str, message: str):
         super().__init__(f"{field}: {message}")
-        self.field = field
+        self.field, self.message = field, message
+
+    def __reduce__(self):  # picklable, so rank 0 can broadcast it to the others
+        return (SceneError, (self.field, self.message))
 
 
 class SolverError(RuntimeError):

@@ -103,7 +103,9 @@ class WallStations:
         coords = ctx.V.tabulate_dof_coordinates()
         segments = []
         for facet in facets:
-            nodes = coords[dolfinx.fem.locate_dofs_topological(ctx.V, 1, np.array([facet]))]
+            # remote=False: the facet is owned here, and the call must not be collective.
+            nodes = coords[dolfinx.fem.locate_dofs_topological(ctx.V, 1, np.array([facet]),
+                                                               remote=False)]
             gaps = np.linalg.norm(nodes[:, None, :2] - nodes[None, :, :2], axis=2)
             a, b = np.unravel_index(np.argmax(gaps), gaps.shape)
             segments.append(np.concatenate([nodes[a, :2], nodes[b, :2]]))

@@ -1,0 +1,55 @@
+"""Shared fixtures. Tests marked `parallel` also run under `mpirun -n 2`; they are
+collective and their assertions hold on every rank."""
+import gc
+import os
+import sys
+import tempfile
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+os.environ.setdefault("MPLBACKEND", "Agg")
+
+
+@pytest.fixture(scope="session")
+def comm():
+    from mpi4py import MPI
+    return MPI.COMM_WORLD
+
+
+@pytest.fixture(scope="module")
+def shared_dir(comm):
+    """A folder all ranks agree on (rank 0 makes it)."""
+    path = tempfile.mkdtemp(prefix="hopper-test-") if comm.rank == 0 else None
+    return Path(comm.bcast(path, root=0))
+
+
+@pytest.fixture(autouse=True)
+def collective_teardown(request):
+    """PETSc objects are collective: collect garbage on every rank together."""
+    yield
+    if "comm" in request.fixturenames or request.node.get_closest_marker("parallel"):
+        from mpi4py import MPI
+        gc.collect()
+        MPI.COMM_WORLD.Barrier()
+
+
+@pytest.fixture(scope="session")
+def run_cli():
+    """run.py in a fresh interpreter: (status, stdout, stderr)."""
+    import subprocess
+
+    def run(*args, mpi_ranks: int = 0, timeout: int = 600):
+        command = ["/usr/bin/python3", str(ROOT / "run.py"), *map(str, args)]
+        if mpi_ranks:
+            command = ["mpirun", "-n", str(mpi_ranks), *command]
+        env = {**os.environ, "OMPI_ALLOW_RUN_AS_ROOT": "1",
+               "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1", "OMPI_MCA_rmaps_base_oversubscribe": "1"}
+        for key in [k for k in env if k.startswith(("OMPI_COMM_WORLD", "PMIX_", "PMI_"))]:
+            env.pop(key)  # a child mpirun must not think it is part of ours
+        done = subprocess.run(command, capture_output=True, text=True, timeout=timeout,
+                              cwd=ROOT, env=env)
+        return done.returncode, done.stdout, done.stderr
+    return run

@@ -1,0 +1,100 @@
+"""The filled bin at rest, against closed forms: equilibrium, Janssen, Coulomb, v.n = 0,
+and no creep under constant gravity. One run (fill, then hold as long again) serves all."""
+import numpy as np
+import pytest
+
+from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.io import read_csv
+from hopper_fenicsx.references import janssen_pressure
+
+pytestmark = pytest.mark.parallel
+
+FILL_END, HOLD_END = 1.0, 2.0
+
+
+@pytest.fixture(scope="module")
+def filled(shared_dir, comm):
+    scene = load_scene("fill", [f"time.t_end={HOLD_END}", f"output.times=[{FILL_END}]"])
+    result = run_scene(scene, shared_dir / "fill", comm, quiet=True)
+    rows = read_csv(result.directory / "wall_pressure.csv")
+    return scene, result, rows
+
+
+def stations(rows, wall, t):
+    sel = [r for r in rows if r["wall"] == wall and abs(r["time"] - t) < 1e-9]
+    return {k: np.array([r[k] for r in sel]) for k in ("x", "y", "s", "p_n", "tau", "v_n",
+                                                       "v_t", "slip")}
+
+
+def test_output_contract(filled):
+    _, result, rows = filled
+    out = result.directory
+    for name in ("scene.toml", "fields.xdmf", "fields.h5", "wall_pressure.csv", "history.csv",
+                 "summary.json", "figures/wall_pressure.png"):
+        assert (out / name).exists(), name
+    assert list(rows[0])[:7] == ["time", "wall", "x", "y", "s", "p_n", "tau"]
+    history = read_csv(out / "history.csv")
+    assert [h["step"] for h in history] == list(range(1, 21))
+    assert all(h["converged"] == 1 for h in history)
+    for key in ("dofs", "ranks", "runtime_s", "steps", "iterations", "jacobian_assemblies",
+                "weight", "reaction_vertical", "equilibrium_error", "dolfinx_version"):
+        assert key in result.summary
+
+
+def test_global_equilibrium(filled):
+    _, result, _ = filled
+    assert result.summary["equilibrium_error"] < 5e-3
+    expected_weight = 1600 * 9.81 * load_scene("fill").geometry.area
+    assert result.summary["weight"] == pytest.approx(expected_weight, rel=1e-10)
+
+
+def test_janssen_on_bin_wall(filled):
+    scene, _, rows = filled
+    geometry, material = scene.geometry, scene.material
+    wall = stations(rows, "bin_wall", FILL_END)
+    depth = geometry.top_y - wall["y"]
+    band = (depth >= 0.25 * geometry.fill_height - 1e-9) & (depth <= 0.75 * geometry.fill_height + 1e-9)
+    assert band.sum() >= 20
+    janssen = janssen_pressure(depth[band], material.rho, scene.loading.gravity,
+                               geometry.bin_width / 2, scene.boundaries["bin_wall"].mu_w,
+                               material.lateral_pressure_ratio)
+    error = np.abs(wall["p_n"][band] - janssen) / janssen
+    assert error.max() < 0.10, f"worst {error.max():.3f}"
+
+
+@pytest.mark.parametrize("wall_name", ["bin_wall", "hopper_wall"])
+def test_coulomb_friction_law(filled, wall_name):
+    scene, _, rows = filled
+    mu_w = scene.boundaries[wall_name].mu_w
+    for t in (FILL_END, HOLD_END):
+        wall = stations(rows, wall_name, t)
+        limit = mu_w * np.maximum(wall["p_n"], 0.0)
+        assert np.all(np.abs(wall["tau"]) <= limit * (1 + 1e-3) + 1e-9)
+    # At the end of filling the fill settles along the walls: where it slips, friction is full.
+    wall = stations(rows, wall_name, FILL_END)
+    slipping = (wall["slip"] == 1) & (wall["p_n"] > 0)
+    assert slipping.sum() > 0.5 * len(wall["p_n"])
+    assert np.all(np.abs(wall["tau"][slipping]) >= 0.95 * mu_w * wall["p_n"][slipping])
+    # Friction holds the fill up: it acts up the wall on the material.
+    assert np.all(wall["tau"][slipping] > 0)
+
+
+def test_walls_are_impermeable(filled):
+    """|v.n| on the walls is bounded by the penalty: below 1% of the largest |v|."""
+    _, _, rows = filled
+    v_scale = max(np.hypot(r["v_n"], r["v_t"]) for r in rows if r["time"] == FILL_END)
+    for wall_name in ("bin_wall", "hopper_wall"):
+        wall = stations(rows, wall_name, FILL_END)
+        assert np.max(np.abs(wall["v_n"])) < 1e-2 * v_scale
+        assert np.median(np.abs(wall["v_n"])) < 1e-3 * v_scale
+
+
+def test_filled_state_is_static(filled):
+    """Holding full gravity as long again changes no wall pressure by 1% (no creep)."""
+    _, _, rows = filled
+    for wall_name in ("bin_wall", "hopper_wall"):
+        before, after = stations(rows, wall_name, FILL_END), stations(rows, wall_name, HOLD_END)
+        np.testing.assert_allclose(after["y"], before["y"])
+        scale = np.max(np.abs(before["p_n"]))
+        assert np.max(np.abs(after["p_n"] - before["p_n"])) < 1e-2 * scale
+        assert np.max(np.abs(after["v_t"])) < 1e-6 * np.max(np.abs(before["v_t"]))

@@ -1,0 +1,27 @@
+"""Serial and `mpirun -n 2` runs of the default fill give the same wall pressures, and only
+rank 0 prints."""
+import numpy as np
+
+from hopper_fenicsx.io import read_csv
+
+
+def test_two_ranks_match_serial(tmp_path, run_cli):
+    results = {}
+    for ranks in (0, 2):
+        out = tmp_path / f"ranks{ranks}"
+        status, stdout, stderr = run_cli("fill", "-o", out, mpi_ranks=ranks)
+        assert status == 0, stderr
+        results[ranks] = (read_csv(out / "wall_pressure.csv"), stdout)
+    serial, parallel = results[0][0], results[2][0]
+    assert len(serial) == len(parallel) > 100
+    key = lambda r: (r["wall"], round(r["x"], 9), round(r["y"], 9))  # noqa: E731
+    serial, parallel = sorted(serial, key=key), sorted(parallel, key=key)
+    p_serial = np.array([r["p_n"] for r in serial])
+    p_parallel = np.array([r["p_n"] for r in parallel])
+    assert [key(r) for r in serial] == [key(r) for r in parallel]
+    difference = np.max(np.abs(p_parallel - p_serial)) / np.max(np.abs(p_serial))
+    assert difference < 1e-6
+    # Rank 0 alone prints: every line of the serial log appears once in the parallel one.
+    serial_lines = [l for l in results[0][1].splitlines() if l.startswith("step")]
+    parallel_lines = [l for l in results[2][1].splitlines() if l.startswith("step")]
+    assert len(parallel_lines) == len(serial_lines) == 10

@@ -1,0 +1,28 @@
+"""A scene assembles only the terms it uses: an unneeded term is absent, not zero."""
+import pytest
+
+from hopper_fenicsx import load_scene
+from hopper_fenicsx.problem import Problem
+from hopper_fenicsx.scene import Slip
+
+pytestmark = pytest.mark.parallel
+
+
+def terms_of(overrides, **boundaries):
+    scene = load_scene("fill", overrides)
+    scene = scene.replace(boundaries={**scene.boundaries, **boundaries})
+    return set(Problem(scene).term_names())
+
+
+def test_fill_terms():
+    assert terms_of([]) == {"stress", "gravity", "wall_normal:bin_wall", "wall_friction:bin_wall",
+                            "wall_normal:hopper_wall", "wall_friction:hopper_wall"}
+
+
+def test_frictionless_walls_and_no_gravity_leave_their_terms_out():
+    names = terms_of(["boundaries.hopper_wall.mu_w=0", "loading.gravity=0"], bin_wall=Slip())
+    assert names == {"stress", "wall_normal:bin_wall", "wall_normal:hopper_wall"}
+
+
+def test_surcharge_adds_a_traction_term():
+    assert "traction:top" in terms_of(["boundaries.top.pressure=1000.0"])
