@@ -19,9 +19,11 @@ DOLFINX_VERSION = dolfinx.__version__
 _MAJOR_MINOR = tuple(int(p) for p in DOLFINX_VERSION.split(".")[:2])
 LEGACY = _MAJOR_MINOR < (0, 7)  # 0.5/0.6 API: ufl elements, FunctionSpace(mesh, ...)
 
-# FFCx and UFL log every compilation at INFO on the root logger in 0.5: keep runs quiet.
-for _name in ("FFCX", "UFL", "ffcx", "ufl", "root"):
+# FFCx/UFL log at INFO, and the C build of each form (setuptools) logs to the root logger,
+# resetting its level: a filter on the root logger survives that and keeps runs quiet.
+for _name in ("FFCX", "UFL", "ffcx", "ufl"):
     logging.getLogger(_name).setLevel(logging.WARNING)
+logging.getLogger().addFilter(lambda record: record.levelno >= logging.WARNING)
 
 if not LEGACY:
     import basix.ufl
@@ -78,22 +80,26 @@ def quadrature_points(mesh, degree: int) -> np.ndarray:
     return points
 
 
-def interpolate_quadrature(function, expression) -> None:
-    """function <- expression at the quadrature points of every local cell (ghosts too).
-
-    Interpolation into a quadrature space is not available in 0.5, so the values are
-    evaluated cell by cell and placed through the dofmap (the same in both versions).
-    """
-    space = function.function_space
+def quadrature_values(expression, space) -> np.ndarray:
+    """An Expression's values at the quadrature points of `space`, in its dof order:
+    shape (local dofs incl. ghosts, block size). Interpolation into a quadrature space is
+    not available in 0.5, so the cells' values are placed through the dofmap."""
     mesh = space.mesh
-    tdim = mesh.topology.dim
-    index_map = mesh.topology.index_map(tdim)
+    index_map = mesh.topology.index_map(mesh.topology.dim)
     cells = np.arange(index_map.size_local + index_map.num_ghosts, dtype=np.int32)
     values = eval_expression(expression, mesh, cells)
     dofs = space.dofmap.list
     dofs = np.asarray(dofs.array if hasattr(dofs, "array") else dofs).reshape(len(cells), -1)
     bs = space.dofmap.index_map_bs
-    function.x.array.reshape(-1, bs)[dofs] = values.reshape(len(cells), dofs.shape[1], bs)
+    out = np.empty((dofs.max() + 1 if dofs.size else 0, bs))
+    out[dofs.ravel()] = values.reshape(-1, bs)
+    return out
+
+
+def interpolate_quadrature(function, expression) -> None:
+    """function <- expression at the quadrature points of every local cell (ghosts too)."""
+    values = quadrature_values(expression, function.function_space)
+    function.x.array[:values.size] = values.ravel()
 
 
 def eval_expression(expression, mesh, cells: np.ndarray) -> np.ndarray:

@@ -109,9 +109,12 @@ class ElasticMaterial:
 
     needs_return_map = False
 
-    def __init__(self, spec):
+    def __init__(self, spec, ctx: FormContext):
         self.spec = spec
         self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
+        points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
+        self._commit_expression = dolfinx.fem.Expression(self.stress(ctx), points)
+        self._history = ctx.stress_n
 
     def stress(self, ctx: FormContext):
         """The step's trial stress as a UFL 4-vector of the unknown velocity."""
@@ -119,11 +122,113 @@ class ElasticMaterial:
                                              self.lmbda, self.shear_modulus)
         return ctx.stress_n + increment
 
+    def stress_jacobian(self, ctx, trial):
+        return None  # the stress is UFL in v: its derivative comes with the residual's
 
-def material_for(spec):
+    def begin_step(self):
+        pass
+
+    def update(self):
+        pass
+
+    def update_tangent(self):
+        pass
+
+    def commit(self):
+        compat.interpolate_quadrature(self._history, self._commit_expression)
+
+    def output_fields(self) -> dict:
+        return {}
+
+
+class MohrCoulombMaterial:
+    """Non-associated Mohr-Coulomb with a Jaumann rate, returned at the quadrature points.
+
+    The return map is NumPy point maths (`material.py`) evaluated inside the residual
+    callback on the trial velocity; the committed history changes only in `commit()`, after
+    SNES has converged, so line searches and rejected iterates never touch it. The Jacobian's
+    stress block uses the tangent at the start of the step: `consistent` (the return map's
+    derivative) or `elastic` (the elastic matrix).
+    """
+
+    needs_return_map = True
+
+    def __init__(self, spec, ctx: FormContext, tangent: str = "consistent"):
+        from . import material as point_maths
+        self.spec, self.ctx, self.tangent_kind = spec, ctx, tangent
+        self.maths = point_maths
+        self.point_material = point_maths.MohrCoulomb(E=spec.E, nu=spec.nu, phi=spec.phi,
+                                                      psi=spec.psi, c=spec.c)
+        self.D = point_maths.elastic_stiffness(spec.E, spec.nu)
+        degree = quadrature_degree(ctx.velocity_degree)
+        points = compat.quadrature_points(ctx.mesh, degree)
+        self.trial = dolfinx.fem.Function(ctx.Q, name="stress")  # of the current iterate
+        self.tangent = dolfinx.fem.Function(compat.quadrature_space(ctx.mesh, degree, 16))
+        scalar = compat.quadrature_space(ctx.mesh, degree, 1)
+        self.plastic_strain = dolfinx.fem.Function(scalar, name="equivalent_plastic_strain")
+        self.yielded = dolfinx.fem.Function(scalar, name="yielded")
+        self._strain = dolfinx.fem.Expression(ctx.dt * strain_vector(ctx.v), points)
+        self._spin_gradient = dolfinx.fem.Expression(ufl.grad(ctx.v_n), points)
+        self._start = None  # s* of the step: the committed stress turned by the spin
+        self._result = None
+
+    def stress(self, ctx):
+        return self.trial
+
+    def stress_jacobian(self, ctx, trial):
+        C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
+        d_stress = C * (ctx.dt * strain_vector(trial))
+        return ufl.inner(as_tensor2(d_stress), ufl.grad(ctx.w)) * ctx.dx
+
+    def _points(self, function):
+        bs = function.function_space.dofmap.index_map_bs
+        return function.x.array.reshape(-1, bs)
+
+    def begin_step(self):
+        """s* = s^n + dt (w^n s^n - s^n w^n): the objective rotation, explicit (eq. 24)."""
+        history = self._points(self.ctx.stress_n)
+        grad_v = compat.quadrature_values(self._spin_gradient, self.ctx.Q)
+        dt = float(self.ctx.dt.value)
+        self._start = self.maths.jaumann_update(history, grad_v.reshape(-1, 2, 2), dt)
+
+    def _trial_stress(self):
+        if self._start is None:
+            self.begin_step()
+        strain = compat.quadrature_values(self._strain, self.ctx.Q)
+        return self._start + strain @ self.D.T
+
+    def update(self):
+        """The return map on the current iterate: the stress the residual assembles."""
+        self._result = self.maths.return_map(self._trial_stress(), self.point_material)
+        self._points(self.trial)[:] = self._result.stress
+
+    def update_tangent(self):
+        trial = self._trial_stress()
+        if self.tangent_kind == "elastic":
+            C = np.broadcast_to(self.D, (trial.shape[0], 4, 4))
+        else:
+            # At the apex (c = 0: the free surface, the outlet) the consistent tangent is
+            # zero; a small elastic floor keeps the frozen Jacobian invertible there.
+            C = self.maths.consistent_tangent(trial, self.point_material) + 1e-3 * self.D
+        self._points(self.tangent)[:] = C.reshape(-1, 16)
+
+    def commit(self):
+        self.update()
+        self._points(self.ctx.stress_n)[:] = self._result.stress
+        self.plastic_strain.x.array[:] += self._result.equivalent_plastic_strain
+        self.yielded.x.array[:] = self._result.yielded.astype(float)
+        self._start = None
+
+    def output_fields(self) -> dict:
+        return {"equivalent_plastic_strain": self.plastic_strain, "yielded": self.yielded}
+
+
+def material_for(spec, ctx: FormContext, tangent: str = "consistent"):
     if spec.model == "elastic":
-        return ElasticMaterial(spec)
-    raise NotImplementedError(f"material model '{spec.model}' is not available yet")
+        return ElasticMaterial(spec, ctx)
+    if spec.model == "mohr_coulomb":
+        return MohrCoulombMaterial(spec, ctx, tangent)
+    raise NotImplementedError(f"material model '{spec.model}' is not available")
 
 
 def bulk_terms(ctx: FormContext, material, scene) -> dict:
@@ -141,18 +246,6 @@ def residual(terms: dict):
     for form in forms[1:]:
         total = total + form
     return total
-
-
-class StressUpdate:
-    """Commits the converged trial stress into the quadrature history."""
-
-    def __init__(self, ctx: FormContext, material):
-        points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
-        self._expression = dolfinx.fem.Expression(material.stress(ctx), points)
-        self._target = ctx.stress_n
-
-    def commit(self):
-        compat.interpolate_quadrature(self._target, self._expression)
 
 
 def lumped_projection(expression, space, dx, name: str = ""):

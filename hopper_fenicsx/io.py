@@ -72,6 +72,8 @@ class FieldWriter:
         self.pressure = dolfinx.fem.Function(cell_space, name="mean_pressure")
         self.stress, self._project = forms.lumped_projection(
             problem.stress_n, compat.tensor_dg_space(mesh, 0, 4), problem.ctx.dx)
+        self.material_fields = [forms.lumped_projection(f, cell_space, problem.ctx.dx, name)
+                                for name, f in problem.material.output_fields().items()]
 
     def write(self, t: float):
         self.velocity.interpolate(self.problem.v)
@@ -79,7 +81,8 @@ class FieldWriter:
         for i, component in enumerate(self.components):
             component.x.array[:] = values[:, i]
         self.pressure.x.array[:] = -values[:, :3].sum(axis=1) / 3.0
-        for function in [self.velocity, *self.components, self.pressure]:
+        material_fields = [update() for _, update in self.material_fields]
+        for function in [self.velocity, *self.components, self.pressure, *material_fields]:
             self.file.write_function(function, t)
 
     def close(self):

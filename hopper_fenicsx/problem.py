@@ -100,7 +100,7 @@ class Problem:
             gravity=dolfinx.fem.Constant(self.mesh, np.zeros(2, dtype=PETSc.ScalarType)),
             E=scene.material.E)
 
-        self.material = forms.material_for(scene.material)
+        self.material = forms.material_for(scene.material, self.ctx, scene.solver.tangent)
         self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
@@ -110,8 +110,11 @@ class Problem:
             self.terms.update(boundary.terms())
         residual = forms.residual(self.terms)
         self.residual_form = dolfinx.fem.form(residual)
-        self.jacobian_form = dolfinx.fem.form(ufl.derivative(residual, self.v))
-        self.stress_update = forms.StressUpdate(self.ctx, self.material)
+        jacobian = ufl.derivative(residual, self.v)
+        stress_jacobian = self.material.stress_jacobian(self.ctx, ufl.TrialFunction(V))
+        if stress_jacobian is not None:  # a returned stress is data to UFL: add its tangent
+            jacobian = jacobian + stress_jacobian
+        self.jacobian_form = dolfinx.fem.form(jacobian)
 
     # --- time ----------------------------------------------------------------------------
     def set_time(self, t: float, dt: float) -> None:
@@ -121,10 +124,18 @@ class Problem:
         self.ctx.gravity.value[:] = (0.0, -self.scene.loading.gravity_at(t))
         for boundary in self.boundaries:
             boundary.update(t)
+        self.material.begin_step()
+
+    def before_residual(self) -> None:
+        """Constitutive update on the current iterate (the trial state)."""
+        self.material.update()
+
+    def before_jacobian(self) -> None:
+        self.material.update_tangent()
 
     def commit(self) -> None:
         """The converged step becomes history (the order matters: u last)."""
-        self.stress_update.commit()
+        self.material.commit()
         for boundary in self.boundaries:
             boundary.commit()
         dt = float(self.ctx.dt.value)

@@ -106,6 +106,7 @@ class TimeSpec:
 class SolverSpec:
     degree: int = 2  # velocity: Lagrange P1 or P2
     jacobian: str = "frozen"  # "frozen": once per step (the paper); "newton": every iteration
+    tangent: str = "consistent"  # stress block of the Jacobian: "consistent" | "elastic"
     max_iterations: int = 200
     rtol: float = 1e-9  # on the residual norm, relative to the step's first residual
     atol: float = 1e-11  # on the residual norm, relative to the fill's weight
@@ -116,6 +117,8 @@ class SolverSpec:
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
         _require(self.jacobian in ("frozen", "newton"), "solver.jacobian",
                  f"'{self.jacobian}' is not one of frozen, newton")
+        _require(self.tangent in ("consistent", "elastic"), "solver.tangent",
+                 f"'{self.tangent}' is not one of consistent, elastic")
         _require(self.max_iterations > 0, "solver.max_iterations", "must be > 0")
         _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
         _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")

@@ -106,6 +106,7 @@ class StepSolver:
         with b.localForm() as local:
             local.set(0.0)
         p = self.problem
+        p.before_residual()
         dolfinx.fem.petsc.assemble_vector(b, p.residual_form)
         compat.apply_lifting(b, [p.jacobian_form], [p.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
@@ -113,6 +114,7 @@ class StepSolver:
 
     def _jacobian(self, snes, x, A, P):
         self._set_iterate(x)
+        self.problem.before_jacobian()
         A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(A, self.problem.jacobian_form, self.problem.bcs)
         A.assemble()

@@ -30,7 +30,7 @@ def l2_error(n: int, degree: int) -> float:
     ctx = forms.FormContext(mesh=mesh, facet_tags=None, boundary_ids={},
                             velocity_degree=degree, V=V, Q=Q, v=v, v_n=v, u=v,
                             stress_n=stress_n, dt=dt, time=dt, gravity=None, E=material.E)
-    elastic = forms.ElasticMaterial(material)
+    elastic = forms.ElasticMaterial(material, ctx)
     x = ufl.SpatialCoordinate(mesh)
     v_exact = exact_velocity(x)
     stress_exact = forms.as_tensor2(forms.elastic_stress_increment(
