@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 import time
 from dataclasses import dataclass
@@ -145,8 +146,7 @@ def main(argv=None) -> int:
         scene = load_scene(args.scene, overrides)
         if args.petsc is not None:
             petsc = f"{scene.solver.petsc} {args.petsc}".strip()
-            scene = scene.replace(solver=scene.solver.__class__(
-                **{**scene.solver.__dict__, "petsc": petsc}))
+            scene = scene.replace(solver=dataclasses.replace(scene.solver, petsc=petsc))
         output = Path(args.output or Path("results") / scene.name)
         run_scene(scene, output, comm, quiet=args.quiet)
     except SceneError as err:

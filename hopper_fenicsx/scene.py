@@ -214,10 +214,10 @@ class Scene:
         for name, spec in self.boundaries.items():
             _validate_boundary(name, spec)
         if not self.mesh.file and not self.mesh.script:
-            bin_walls = [n for n, s in self.boundaries.items() if isinstance(s, Symmetry)]
-            if self.geometry.model == "full":
-                _require(not bin_walls, f"boundaries.{bin_walls[0]}" if bin_walls else "",
-                         "the full bin-hopper model has no symmetry line")
+            symmetry_lines = [n for n, s in self.boundaries.items() if isinstance(s, Symmetry)]
+            if self.geometry.model == "full" and symmetry_lines:
+                raise SceneError(f"boundaries.{symmetry_lines[0]}",
+                                 "the full bin-hopper model has no symmetry line")
 
     def replace(self, **changes) -> "Scene":
         return dataclasses.replace(self, **changes)
