@@ -24,7 +24,7 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
-from . import compat, scene as scene_mod
+from . import scene as scene_mod
 from .forms import FormContext
 
 

@@ -17,7 +17,7 @@ import numpy as np
 from petsc4py import PETSc
 
 from . import compat
-from .errors import SolverError
+from .errors import SceneError, SolverError
 
 OPTIONS_PREFIX = "hopper_"
 
@@ -78,7 +78,6 @@ class StepSolver:
         try:
             user = parse_petsc_options(spec.petsc)
         except ValueError as err:
-            from .errors import SceneError
             raise SceneError("solver.petsc", str(err)) from None
         options = PETSc.Options()
         for key, value in {**defaults, **user}.items():
