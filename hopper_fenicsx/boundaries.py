@@ -58,6 +58,13 @@ class Boundary:
     def commit(self) -> None:
         """Take the converged step's boundary state as history."""
 
+    def state(self) -> dict:
+        """The history this boundary carries between steps (arrays, by name)."""
+        return {}
+
+    def load_state(self, state: dict) -> None:
+        """Start from `state` (another run's boundary of the same kind on the same mesh)."""
+
     def traction(self):
         """The traction (UFL vector) this boundary exerts on the material, if it has one."""
         return None
@@ -262,6 +269,15 @@ class FrictionWall(SlipWall):
         values[:] = 0.0
         values[self.nodes] = returned
         self.friction_history.x.scatter_forward()
+
+    def state(self):
+        return {"friction_history": self.friction_history.x.array.copy(),
+                "slipping": self._slipping.copy()}
+
+    def load_state(self, state):
+        if "friction_history" in state:
+            self.friction_history.x.array[:] = state["friction_history"]
+            self._slipping[:] = state["slipping"]
 
     def station_values(self):
         values = super().station_values()

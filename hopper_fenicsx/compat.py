@@ -12,6 +12,7 @@ import dolfinx.fem
 import dolfinx.fem.petsc
 import dolfinx.io
 import dolfinx.io.gmshio
+import dolfinx.mesh
 import numpy as np
 import ufl
 
@@ -80,6 +81,23 @@ def quadrature_points(mesh, degree: int) -> np.ndarray:
     return points
 
 
+def quadrature_weights(mesh, degree: int) -> np.ndarray:
+    """Reference weights of the default rule, in the order of `quadrature_points`."""
+    import basix
+    cell = getattr(basix.CellType, mesh.topology.cell_name())
+    _, weights = basix.make_quadrature(cell, degree)
+    return np.asarray(weights)
+
+
+def cell_dofs(space) -> np.ndarray:
+    """The dofmap as an array (local cells incl. ghosts, dofs per cell) of block indices
+    (0.5 keeps it in an AdjacencyList, 0.9 in an array)."""
+    dofs = space.dofmap.list
+    dofs = np.asarray(dofs.array if hasattr(dofs, "array") else dofs)
+    index_map = space.mesh.topology.index_map(space.mesh.topology.dim)
+    return dofs.reshape(index_map.size_local + index_map.num_ghosts, -1)
+
+
 def quadrature_values(expression, space) -> np.ndarray:
     """An Expression's values at the quadrature points of `space`, in its dof order:
     shape (local dofs incl. ghosts, block size). Interpolation into a quadrature space is
@@ -126,9 +144,14 @@ def read_msh(path: str, comm):
         gmsh.initialize()
         gmsh.option.setNumber("General.Terminal", 0)
         gmsh.open(str(path))
+    # Cells that share a facet with another rank are ghosted (0.5's default, 0.9 needs it
+    # asked for): interior-facet integrals such as the stress convection's upwind flux then
+    # see both sides of a facet on the process boundary.
+    options = {} if LEGACY else {"partitioner": dolfinx.mesh.create_cell_partitioner(
+        dolfinx.mesh.GhostMode.shared_facet)}
     try:
         mesh, cell_tags, facet_tags = dolfinx.io.gmshio.model_to_mesh(
-            gmsh.model, comm, 0, gdim=2)[:3]
+            gmsh.model, comm, 0, gdim=2, **options)[:3]
     finally:
         if comm.rank == 0:
             gmsh.finalize()

@@ -77,6 +77,7 @@ class FormContext:
     u: object  # accumulated displacement (the integral of v), for the wall penalty
     stress_n: object  # committed stress history
     dt: object  # Constant
+    inverse_dt: object  # Constant 1/dt (0 while post-processing a committed state)
     time: object  # Constant: the end time of the current step
     gravity: object  # Constant vector (m/s2)
     E: float
@@ -104,29 +105,73 @@ class FormContext:
         return dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(value))
 
 
-class ElasticMaterial:
-    """Linear isotropic elasticity in rate form: s^{n+1} = s^n + D : (dt d(v))."""
+def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convection):
+    """s* = s^n - dt v^n.grad s^n + dt (w^n s^n - s^n w^n), explicit (the paper's r_n, tau).
+
+    Both terms belong to the Eulerian description of a flowing (dynamic) scene, which passes
+    its `convection` (the upwind step of `convection.py`); the Jaumann rotation uses the spin
+    of v^n. A quasi-static fill is a small-displacement problem: it passes None and keeps
+    s* = s^n, since rotating by the last step's spin would load a body that is at rest.
+    """
+    from .material import jaumann_update
+    if convection is None:
+        return history
+    if convection.active:
+        history = convection.apply(history)
+    return jaumann_update(history, grad_v_n.reshape(-1, 2, 2), dt)
+
+
+class _StressHistory:
+    """What both materials share: the committed stress s^n at the quadrature points and the
+    step's start state s* computed from it in `begin_step`."""
+
+    def __init__(self, ctx: FormContext, convection):
+        self.ctx, self.convection = ctx, convection
+        self.points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
+        self._spin_gradient = dolfinx.fem.Expression(ufl.grad(ctx.v_n), self.points)
+        self.start = dolfinx.fem.Function(ctx.Q, name="stress_start")
+
+    @staticmethod
+    def values(function) -> np.ndarray:
+        bs = function.function_space.dofmap.index_map_bs
+        return function.x.array.reshape(-1, bs)
+
+    def show_committed(self):
+        """Make the trial stress at dt = 0 the committed one (for post-processing)."""
+        self.start.x.array[:] = self.ctx.stress_n.x.array
+
+    def load_state(self, other) -> None:
+        """Take over another material's committed internal variables (same spaces)."""
+        for name, function in self.output_fields().items():
+            theirs = other.output_fields().get(name)
+            if theirs is not None:
+                function.x.array[:] = theirs.x.array
+
+    def begin_step(self):
+        grad_v = compat.quadrature_values(self._spin_gradient, self.ctx.Q)
+        self.values(self.start)[:] = start_of_step(self.values(self.ctx.stress_n), grad_v,
+                                                   float(self.ctx.dt.value), self.convection)
+
+
+class ElasticMaterial(_StressHistory):
+    """Linear isotropic elasticity in rate form: s^{n+1} = s* + D : (dt d(v))."""
 
     needs_return_map = False
 
-    def __init__(self, spec, ctx: FormContext):
+    def __init__(self, spec, ctx: FormContext, convection=None):
+        super().__init__(ctx, convection)
         self.spec = spec
         self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
-        points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
-        self._commit_expression = dolfinx.fem.Expression(self.stress(ctx), points)
-        self._history = ctx.stress_n
+        self._commit_expression = dolfinx.fem.Expression(self.stress(ctx), self.points)
 
     def stress(self, ctx: FormContext):
         """The step's trial stress as a UFL 4-vector of the unknown velocity."""
         increment = elastic_stress_increment(ctx.dt * strain_vector(ctx.v),
                                              self.lmbda, self.shear_modulus)
-        return ctx.stress_n + increment
+        return self.start + increment
 
     def stress_jacobian(self, ctx, trial):
         return None  # the stress is UFL in v: its derivative comes with the residual's
-
-    def begin_step(self):
-        pass
 
     def update(self):
         pass
@@ -135,41 +180,39 @@ class ElasticMaterial:
         pass
 
     def commit(self):
-        compat.interpolate_quadrature(self._history, self._commit_expression)
+        compat.interpolate_quadrature(self.ctx.stress_n, self._commit_expression)
 
     def output_fields(self) -> dict:
         return {}
 
 
-class MohrCoulombMaterial:
+class MohrCoulombMaterial(_StressHistory):
     """Non-associated Mohr-Coulomb with a Jaumann rate, returned at the quadrature points.
 
     The return map is NumPy point maths (`material.py`) evaluated inside the residual
     callback on the trial velocity; the committed history changes only in `commit()`, after
     SNES has converged, so line searches and rejected iterates never touch it. The Jacobian's
-    stress block uses the tangent at the start of the step: `consistent` (the return map's
-    derivative) or `elastic` (the elastic matrix).
+    stress block uses the tangent at the iterate where the Jacobian is assembled (the step's
+    start in the frozen mode): `consistent` (the return map's derivative) or `elastic`.
     """
 
     needs_return_map = True
 
-    def __init__(self, spec, ctx: FormContext, tangent: str = "consistent"):
+    def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None):
         from . import material as point_maths
-        self.spec, self.ctx, self.tangent_kind = spec, ctx, tangent
+        super().__init__(ctx, convection)
+        self.spec, self.tangent_kind = spec, tangent
         self.maths = point_maths
         self.point_material = point_maths.MohrCoulomb(E=spec.E, nu=spec.nu, phi=spec.phi,
                                                       psi=spec.psi, c=spec.c)
         self.D = point_maths.elastic_stiffness(spec.E, spec.nu)
         degree = quadrature_degree(ctx.velocity_degree)
-        points = compat.quadrature_points(ctx.mesh, degree)
         self.trial = dolfinx.fem.Function(ctx.Q, name="stress")  # of the current iterate
         self.tangent = dolfinx.fem.Function(compat.quadrature_space(ctx.mesh, degree, 16))
         scalar = compat.quadrature_space(ctx.mesh, degree, 1)
         self.plastic_strain = dolfinx.fem.Function(scalar, name="equivalent_plastic_strain")
         self.yielded = dolfinx.fem.Function(scalar, name="yielded")
-        self._strain = dolfinx.fem.Expression(ctx.dt * strain_vector(ctx.v), points)
-        self._spin_gradient = dolfinx.fem.Expression(ufl.grad(ctx.v_n), points)
-        self._start = None  # s* of the step: the committed stress turned by the spin
+        self._strain = dolfinx.fem.Expression(ctx.dt * strain_vector(ctx.v), self.points)
         self._result = None
 
     def stress(self, ctx):
@@ -180,27 +223,14 @@ class MohrCoulombMaterial:
         d_stress = C * (ctx.dt * strain_vector(trial))
         return ufl.inner(as_tensor2(d_stress), ufl.grad(ctx.w)) * ctx.dx
 
-    def _points(self, function):
-        bs = function.function_space.dofmap.index_map_bs
-        return function.x.array.reshape(-1, bs)
-
-    def begin_step(self):
-        """s* = s^n + dt (w^n s^n - s^n w^n): the objective rotation, explicit (eq. 24)."""
-        history = self._points(self.ctx.stress_n)
-        grad_v = compat.quadrature_values(self._spin_gradient, self.ctx.Q)
-        dt = float(self.ctx.dt.value)
-        self._start = self.maths.jaumann_update(history, grad_v.reshape(-1, 2, 2), dt)
-
     def _trial_stress(self):
-        if self._start is None:
-            self.begin_step()
         strain = compat.quadrature_values(self._strain, self.ctx.Q)
-        return self._start + strain @ self.D.T
+        return self.values(self.start) + strain @ self.D.T
 
     def update(self):
         """The return map on the current iterate: the stress the residual assembles."""
         self._result = self.maths.return_map(self._trial_stress(), self.point_material)
-        self._points(self.trial)[:] = self._result.stress
+        self.values(self.trial)[:] = self._result.stress
 
     def update_tangent(self):
         trial = self._trial_stress()
@@ -210,32 +240,44 @@ class MohrCoulombMaterial:
             # At the apex (c = 0: the free surface, the outlet) the consistent tangent is
             # zero; a small elastic floor keeps the frozen Jacobian invertible there.
             C = self.maths.consistent_tangent(trial, self.point_material) + 1e-3 * self.D
-        self._points(self.tangent)[:] = C.reshape(-1, 16)
+        self.values(self.tangent)[:] = C.reshape(-1, 16)
 
     def commit(self):
         self.update()
-        self._points(self.ctx.stress_n)[:] = self._result.stress
+        self.values(self.ctx.stress_n)[:] = self._result.stress
         self.plastic_strain.x.array[:] += self._result.equivalent_plastic_strain
         self.yielded.x.array[:] = self._result.yielded.astype(float)
-        self._start = None
 
     def output_fields(self) -> dict:
         return {"equivalent_plastic_strain": self.plastic_strain, "yielded": self.yielded}
 
 
-def material_for(spec, ctx: FormContext, tangent: str = "consistent"):
+def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection=None):
     if spec.model == "elastic":
-        return ElasticMaterial(spec, ctx)
+        return ElasticMaterial(spec, ctx, convection)
     if spec.model == "mohr_coulomb":
-        return MohrCoulombMaterial(spec, ctx, tangent)
+        return MohrCoulombMaterial(spec, ctx, tangent, convection)
     raise NotImplementedError(f"material model '{spec.model}' is not available")
 
 
+def viscous_stress(v, mu):
+    """2 mu dev(d), in plane strain: d_zz = 0 and dev takes a third of the 3-D trace."""
+    d = ufl.sym(ufl.grad(v))
+    return 2 * mu * (d - ufl.tr(d) / 3 * ufl.Identity(2))
+
+
 def bulk_terms(ctx: FormContext, material, scene) -> dict:
-    """Cell terms of the residual, by name."""
-    terms = {"stress": ufl.inner(as_tensor2(material.stress(ctx)), ufl.grad(ctx.w)) * ctx.dx}
+    """Cell terms of the residual, by name; a scene gets only the ones it needs."""
+    w, rho = ctx.w, scene.material.rho
+    terms = {"stress": ufl.inner(as_tensor2(material.stress(ctx)), ufl.grad(w)) * ctx.dx}
+    if scene.material.viscosity > 0:
+        terms["viscous"] = ufl.inner(viscous_stress(ctx.v, scene.material.viscosity),
+                                     ufl.grad(w)) * ctx.dx
+    if not scene.loading.quasi_static:
+        terms["inertia"] = rho * ctx.inverse_dt * ufl.dot(ctx.v - ctx.v_n, w) * ctx.dx
+        terms["momentum_convection"] = rho * ufl.dot(ufl.grad(ctx.v) * ctx.v, w) * ctx.dx
     if scene.loading.gravity > 0:
-        terms["gravity"] = -scene.material.rho * ufl.dot(ctx.gravity, ctx.w) * ctx.dx
+        terms["gravity"] = -rho * ufl.dot(ctx.gravity, w) * ctx.dx
     return terms
 
 

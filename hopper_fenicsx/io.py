@@ -18,8 +18,11 @@ from . import compat, forms
 from .references import janssen_pressure
 
 WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip"]
-HISTORY_COLUMNS = ["step", "time", "dt", "iterations", "residual", "converged",
-                   "jacobian_assemblies", "seconds"]
+# One row per attempted step: a retried step appears with converged = 0 and its reason.
+HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
+                   "jacobian_assemblies", "factorisations", "linear_iterations", "seconds",
+                   "assembly_seconds", "solve_seconds", "return_map_seconds", "cfl",
+                   "discharge_rate", "inflow_rate"]
 
 
 class StagedDirectory:

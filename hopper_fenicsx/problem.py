@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import contextlib
+import time
 import importlib.util
 import tempfile
 from pathlib import Path
@@ -74,15 +75,24 @@ def check_mesh_names(scene, mesh_file: Path) -> dict:
 class Problem:
     """Spaces, fields, boundaries and the compiled residual/Jacobian of one scene."""
 
-    def __init__(self, scene, comm=MPI.COMM_WORLD, mesh_file: Path | None = None):
+    def __init__(self, scene, comm=MPI.COMM_WORLD, mesh_file: Path | None = None,
+                 mesh=None):
+        """`mesh`: (mesh, facet_tags) read from `mesh_file` already (a preceding scene's),
+        so that both problems share one partition and their fields' layouts agree."""
         self.scene, self.comm = scene, comm
         if mesh_file is None:
             mesh_file = prepare_mesh_file(scene) if comm.rank == 0 else None
             mesh_file = comm.bcast(mesh_file, root=0)
         self.mesh_file = Path(mesh_file)
         boundary_ids = check_mesh_names(scene, self.mesh_file)
-        self.mesh, _, self.facet_tags = compat.read_msh(self.mesh_file, comm)
+        if mesh is None:
+            mesh = compat.read_msh(self.mesh_file, comm)[::2]
+        self.mesh, self.facet_tags = mesh
         self.mesh.topology.create_connectivity(1, 2)
+        self.return_map_seconds = 0.0
+        self.predictor_scale = 1.0  # initial iterate of a step: predictor_scale * v^n
+        self._load_rate = self._pending_load_rate = 0.0
+        self._flux_forms = {}
 
         degree = scene.solver.degree
         V = compat.vector_space(self.mesh, degree)
@@ -96,11 +106,19 @@ class Problem:
             velocity_degree=degree, V=V, Q=Q, v=self.v, v_n=self.v_n, u=self.u,
             stress_n=self.stress_n,
             dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(scene.time.dt)),
+            inverse_dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1 / scene.time.dt)),
             time=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0)),
             gravity=dolfinx.fem.Constant(self.mesh, np.zeros(2, dtype=PETSc.ScalarType)),
             E=scene.material.E)
 
-        self.material = forms.material_for(scene.material, self.ctx, scene.solver.tangent)
+        # An Eulerian (dynamic) scene carries its stress history with the flow.
+        self.convection = None
+        if not scene.loading.quasi_static:
+            from .convection import StressConvection
+            self.convection = StressConvection(self.mesh, Q, self.v_n, self.ctx.dt,
+                                               forms.quadrature_degree(degree))
+        self.material = forms.material_for(scene.material, self.ctx, scene.solver.tangent,
+                                           self.convection)
         self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
@@ -121,17 +139,55 @@ class Problem:
         """Loads and prescribed data of the step that ends at t."""
         self.ctx.time.value = t
         self.ctx.dt.value = dt
-        self.ctx.gravity.value[:] = (0.0, -self.scene.loading.gravity_at(t))
+        self.ctx.inverse_dt.value = 1.0 / dt
+        loading = self.scene.loading
+        self.ctx.gravity.value[:] = (0.0, -loading.gravity_at(t))
+        # Quasi-static: the velocity is the load's rate of response, so the step's predictor
+        # is v^n scaled by this step's load rate over the last one's (zero once the load
+        # holds, v^n while it ramps). Dynamic: v^n, the paper's initial iterate.
+        rate = (loading.gravity_at(t) - loading.gravity_at(t - dt)) / dt
+        if loading.quasi_static:
+            previous = self._load_rate
+            self.predictor_scale = rate / previous if previous else 0.0
+        self._pending_load_rate = rate
         for boundary in self.boundaries:
             boundary.update(t)
         self.material.begin_step()
 
     def before_residual(self) -> None:
         """Constitutive update on the current iterate (the trial state)."""
+        start = time.perf_counter()
         self.material.update()
+        self.return_map_seconds += time.perf_counter() - start
 
     def before_jacobian(self) -> None:
+        start = time.perf_counter()
         self.material.update_tangent()
+        self.return_map_seconds += time.perf_counter() - start
+
+    def convection_cfl_per_second(self) -> float:
+        """The stress convection's Courant number per second of step, at v^n (0: none)."""
+        if self.convection is None or not self.convection.active:
+            return 0.0
+        dt = float(self.ctx.dt.value)
+        return self.convection.cfl() / dt
+
+    def mass_flux(self, name: str) -> float:
+        """Outward mass flux rho v.n through a boundary part (kg/s per metre depth)."""
+        if name not in self.ctx.boundary_ids:
+            return 0.0
+        if name not in self._flux_forms:
+            self._flux_forms[name] = dolfinx.fem.form(
+                self.scene.material.rho * ufl.dot(self.v, self.ctx.normal) * self.ctx.ds(name))
+        return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._flux_forms[name]),
+                                   op=MPI.SUM)
+
+    def step_quantities(self) -> dict:
+        """Per-step figures for history.csv, of the step just committed."""
+        out = {"discharge_rate": self.mass_flux("outlet"), "inflow_rate": -self.mass_flux("top")}
+        if self.convection is not None:
+            out["cfl"] = self.convection_cfl_per_second() * float(self.ctx.dt.value)
+        return out
 
     def commit(self) -> None:
         """The converged step becomes history (the order matters: u last)."""
@@ -141,17 +197,36 @@ class Problem:
         dt = float(self.ctx.dt.value)
         self.u.x.array[:] += dt * self.v.x.array
         self.v_n.x.array[:] = self.v.x.array
+        self._load_rate = self._pending_load_rate
+
+    def load_state(self, other: "Problem") -> None:
+        """Start at rest from `other`'s committed state (built on the same mesh object):
+        its stress history, wall histories, accumulated wall displacement, plastic strain."""
+        if other.mesh is not self.mesh:
+            raise ValueError("load_state needs both problems on one mesh object")
+        self.stress_n.x.array[:] = other.stress_n.x.array
+        self.u.x.array[:] = other.u.x.array
+        self.v.x.array[:] = 0.0
+        self.v_n.x.array[:] = 0.0
+        self.material.load_state(other.material)
+        theirs = {b.name: b for b in other.boundaries}
+        for boundary in self.boundaries:
+            if boundary.name in theirs and type(theirs[boundary.name]) is type(boundary):
+                boundary.load_state(theirs[boundary.name].state())
 
     @contextlib.contextmanager
     def committed_state(self):
         """With dt = 0 every trial quantity (stress, wall tractions, residual) equals the
         committed one, so post-processing reads the converged state exactly."""
-        dt = float(self.ctx.dt.value)
+        dt, inverse = float(self.ctx.dt.value), float(self.ctx.inverse_dt.value)
         self.ctx.dt.value = 0.0
+        self.ctx.inverse_dt.value = 0.0  # v = v^n after a commit: no inertia left either
+        self.material.show_committed()
         try:
             yield self
         finally:
             self.ctx.dt.value = dt
+            self.ctx.inverse_dt.value = inverse
 
     # --- integral checks (of the committed state: call inside committed_state()) ---------
     def assemble_total(self, integrand) -> float:

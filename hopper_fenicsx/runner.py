@@ -54,6 +54,40 @@ def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
     return Path(comm.bcast(mesh_file, root=0))
 
 
+def _preceding_scene(scene: Scene) -> Scene | None:
+    """The scene whose end state this one starts from (`initial.from_scene`), if any."""
+    name = scene.initial.from_scene
+    if not name:
+        return None
+    path = Path(name)
+    if path.suffix == ".toml" and not path.is_absolute():
+        name = str(Path(scene.base_dir) / path)
+    first = load_scene(name)
+    if first.initial.from_scene:
+        raise SceneError("initial.from_scene", f"'{name}' itself starts from another scene; "
+                         "chain at most one preceding scene")
+    if first.mesh_path() != scene.mesh_path() or (scene.mesh_path() is None
+                                                  and first.geometry != scene.geometry):
+        raise SceneError("initial.from_scene",
+                         f"'{name}' runs on a different mesh or geometry than this scene")
+    return first
+
+
+def _run_preceding(scene: Scene, mesh_file: Path, comm, log) -> Problem:
+    """Run the preceding scene in memory; its problem's mesh and state seed this run."""
+    first = _preceding_scene(scene)
+    problem = Problem(first, comm, mesh_file=mesh_file)
+    log(f"{scene.name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
+    try:
+        record = simulate(problem, log=lambda *a, **k: None)
+    except SolverError as err:
+        err.args = (f"initial state ('{first.name}'): {err.args[0]}",)
+        raise
+    log(f"{first.name}: {record.steps} steps, {record.iterations} iterations, "
+        f"{record.runtime_s:.1f} s")
+    return problem
+
+
 def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False) -> RunResult:
     """Run `scene` and write fields, wall pressures, history and summary into `directory`.
 
@@ -63,9 +97,20 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
     mesh_file = validate(scene, comm)
-    problem = Problem(scene, comm, mesh_file=mesh_file)
+    _preceding_scene(scene)  # a bad initial.from_scene fails before any output exists
     staged = io.StagedDirectory(Path(directory), comm)
     out = staged.path
+    try:
+        if scene.initial.from_scene:
+            first = _run_preceding(scene, mesh_file, comm, log)
+            problem = Problem(scene, comm, mesh_file=mesh_file,
+                              mesh=(first.mesh, first.facet_tags))
+            problem.load_state(first)
+        else:
+            problem = Problem(scene, comm, mesh_file=mesh_file)
+    except SolverError:
+        staged.fail()
+        raise
     if comm.rank == 0:
         (out / "scene.toml").write_text(scene.to_toml())
     log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
@@ -74,24 +119,32 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
     fields = io.FieldWriter(problem, out / "fields.xdmf") if scene.output.xdmf else None
     stations = io.WallStations(problem)
     wall_rows: list = []
+    written = []
 
     def on_output(t):
         with problem.committed_state():
             wall_rows.extend(stations.rows(t))
             if fields is not None:
                 fields.write(t)
+        written.append(t)
         if comm.rank == 0:
             io.write_csv(out / "wall_pressure.csv", io.WALL_COLUMNS, wall_rows)
 
+    if scene.initial.from_scene:
+        on_output(0.0)  # the state the run starts from
     try:
         record = simulate(problem, on_output=on_output, log=log)
     except SolverError as err:
+        last_good = getattr(err, "last_good_time", None)
+        if last_good is not None and last_good > 0 and (not written or written[-1] < last_good):
+            on_output(last_good)  # keep the last good state readable
         if fields is not None:
             fields.close()
         if comm.rank == 0:
             io.write_csv(out / "history.csv", io.HISTORY_COLUMNS, getattr(err, "history", []))
         failed = staged.fail()
-        err.args = (f"{err.args[0]}; output up to the last good step is in {failed}",)
+        err.args = (f"{err.args[0]}; output up to the last good step (t = {last_good:.6g} s) "
+                    f"is in {failed}",)
         raise
     if fields is not None:
         fields.close()
@@ -100,24 +153,35 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
         weight = problem.weight()
         reactions = problem.vertical_reactions()
     total = sum(reactions.values())
+    converged = [h for h in record.history if h["converged"]]
     summary = {
         "scene": scene.name, "dofs": problem.dofs, "ranks": comm.size,
         "runtime_s": time.perf_counter() - start, "solve_time_s": record.runtime_s,
-        "steps": len(record.history), "iterations": record.iterations,
+        "steps": record.steps, "iterations": record.iterations,
+        "mean_iterations_per_step": record.iterations / max(1, record.steps),
         "jacobian_assemblies": record.jacobian_assemblies,
+        "factorisations": record.factorisations, "retries": record.retries,
+        "jacobian_mode": scene.solver.jacobian,
         "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
         "equilibrium_error": abs(total - weight) / weight if weight > 0 else 0.0,
         "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
         "velocity_degree": scene.solver.degree,
     }
+    if converged and "discharge_rate" in converged[-1]:
+        summary["final_discharge_rate"] = converged[-1]["discharge_rate"]
+        summary["final_inflow_rate"] = converged[-1]["inflow_rate"]
     if comm.rank == 0:
         io.write_csv(out / "history.csv", io.HISTORY_COLUMNS, record.history)
         io.write_json(out / "summary.json", summary)
         if scene.output.figures:
             io.plot_wall_pressure(out / "figures" / "wall_pressure.png", wall_rows, scene)
+            if not scene.loading.quasi_static:
+                from .figures import plot_discharge_figures
+                plot_discharge_figures(out / "figures", wall_rows, record.history, scene)
     final = staged.succeed()
-    log(f"{scene.name}: {len(record.history)} steps, {record.iterations} iterations, "
-        f"{record.jacobian_assemblies} Jacobian assemblies, {summary['runtime_s']:.1f} s; "
+    log(f"{scene.name}: {record.steps} steps ({record.retries} retries), "
+        f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
+        f"{record.factorisations} factorisations, {summary['runtime_s']:.1f} s; "
         f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
     return RunResult(final, summary, wall_rows, record.history, problem)
 

@@ -73,14 +73,14 @@ class MaterialSpec:
 class LoadingSpec:
     gravity: float = 9.81  # m/s2, acting in -y
     ramp_time: float = 1.0  # gravity grows linearly from 0 to full over this time
-    # Velocity-dependent terms: quasi-static scenes carry no inertia.
+    # Quasi-static: no inertia and a Lagrangian (small-displacement) view of the fill.
+    # Dynamic (false): inertia rho (v - v^n)/dt, momentum convection rho (grad v) v and the
+    # stress convection of an Eulerian region through which the material flows.
     quasi_static: bool = True
 
     def __post_init__(self):
         _require(self.gravity >= 0, "loading.gravity", f"must be >= 0, got {self.gravity}")
         _require(self.ramp_time >= 0, "loading.ramp_time", f"must be >= 0, got {self.ramp_time}")
-        _require(self.quasi_static, "loading.quasi_static",
-                 "dynamic scenes (inertia) are not available yet")
 
     def gravity_at(self, t: float) -> float:
         if self.ramp_time == 0:
@@ -89,39 +89,75 @@ class LoadingSpec:
 
 
 @dataclass(frozen=True)
+class InitialSpec:
+    """Where a run starts: at rest and stress-free, or from the end of another scene."""
+    # A built-in scene or a scene file (relative to this one), run first on the same mesh;
+    # its committed stress, wall histories and plastic strain become this run's t = 0.
+    from_scene: str = ""
+
+
+@dataclass(frozen=True)
 class TimeSpec:
-    dt: float = 0.1
+    dt: float = 0.1  # the step size; also the largest one the step control returns to
     t_end: float = 1.0
+    dt_min: float = 0.0  # floor of the retry halvings (0: dt / 64)
+    grow_after: int = 4  # good steps at a reduced dt before it doubles back
+    max_cfl: float = 0.0  # cap on the stress convection's Courant number (0: no cap)
 
     def __post_init__(self):
         _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")
         _require(self.t_end > 0, "time.t_end", f"must be > 0, got {self.t_end}")
+        _require(0 <= self.dt_min <= self.dt, "time.dt_min",
+                 f"must lie in [0, dt = {self.dt}], got {self.dt_min}")
+        _require(self.grow_after >= 1, "time.grow_after", f"must be >= 1, got {self.grow_after}")
+        _require(0 <= self.max_cfl, "time.max_cfl", f"must be >= 0, got {self.max_cfl}")
+
+    @property
+    def dt_floor(self) -> float:
+        return self.dt_min if self.dt_min > 0 else self.dt / 64
 
     @property
     def steps(self) -> int:
+        """Steps at the nominal dt (more if output times or retries split them)."""
         return max(1, int(math.ceil(self.t_end / self.dt - 1e-9)))
+
+
+JACOBIAN_MODES = ("frozen", "newton", "refresh")
+LINE_SEARCHES = ("basic", "bt", "l2", "cp")
 
 
 @dataclass(frozen=True)
 class SolverSpec:
     degree: int = 2  # velocity: Lagrange P1 or P2
-    jacobian: str = "frozen"  # "frozen": once per step (the paper); "newton": every iteration
+    # "frozen": once per step (the paper, eq. 28); "newton": every iteration;
+    # "refresh": kept across steps, reassembled when an iteration contracts by less than
+    # refresh_ratio
+    jacobian: str = "frozen"
     tangent: str = "consistent"  # stress block of the Jacobian: "consistent" | "elastic"
+    line_search: str = "basic"  # PETSc SNES line search: basic (none), bt, l2, cp
+    refresh_ratio: float = 0.5
     max_iterations: int = 200
     rtol: float = 1e-9  # on the residual norm, relative to the step's first residual
     atol: float = 1e-11  # on the residual norm, relative to the fill's weight
+    divergence_factor: float = 1e6  # a residual this many times the first one diverges
     penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
     petsc: str = ""  # extra PETSc options, e.g. "-snes_type newtonls -snes_lag_jacobian 1"
 
     def __post_init__(self):
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
-        _require(self.jacobian in ("frozen", "newton"), "solver.jacobian",
-                 f"'{self.jacobian}' is not one of frozen, newton")
+        _require(self.jacobian in JACOBIAN_MODES, "solver.jacobian",
+                 f"'{self.jacobian}' is not one of {', '.join(JACOBIAN_MODES)}")
         _require(self.tangent in ("consistent", "elastic"), "solver.tangent",
                  f"'{self.tangent}' is not one of consistent, elastic")
+        _require(self.line_search in LINE_SEARCHES, "solver.line_search",
+                 f"'{self.line_search}' is not one of {', '.join(LINE_SEARCHES)}")
+        _require(0 < self.refresh_ratio < 1, "solver.refresh_ratio",
+                 f"must lie in (0, 1), got {self.refresh_ratio}")
         _require(self.max_iterations > 0, "solver.max_iterations", "must be > 0")
         _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
         _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")
+        _require(self.divergence_factor > 1, "solver.divergence_factor",
+                 f"must be > 1, got {self.divergence_factor}")
         _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
 
 
@@ -203,6 +239,7 @@ class Scene:
     geometry: BinHopper = field(default_factory=BinHopper)
     material: MaterialSpec = field(default_factory=MaterialSpec)
     loading: LoadingSpec = field(default_factory=LoadingSpec)
+    initial: InitialSpec = field(default_factory=InitialSpec)
     time: TimeSpec = field(default_factory=TimeSpec)
     solver: SolverSpec = field(default_factory=SolverSpec)
     output: OutputSpec = field(default_factory=OutputSpec)
@@ -242,7 +279,7 @@ class Scene:
 
     def to_dict(self) -> dict:
         out = {"name": self.name, "description": self.description}
-        for section in ("mesh", "geometry", "material", "loading", "time", "solver", "output"):
+        for section in SECTIONS:
             out[section] = dataclasses.asdict(getattr(self, section))
         out["boundaries"] = {n: dataclasses.asdict(s) for n, s in self.boundaries.items()}
         return out
@@ -252,7 +289,7 @@ class Scene:
 
 
 SECTIONS = {"mesh": MeshSpec, "geometry": BinHopper, "material": MaterialSpec,
-            "loading": LoadingSpec, "time": TimeSpec, "solver": SolverSpec,
+            "loading": LoadingSpec, "initial": InitialSpec, "time": TimeSpec, "solver": SolverSpec,
             "output": OutputSpec}
 
 

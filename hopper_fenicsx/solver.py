@@ -54,25 +54,56 @@ class StepResult:
     residual: float
     linear_iterations: int
     jacobian_assemblies: int
+    factorisations: int
     seconds: float
+    assembly_seconds: float
+    return_map_seconds: float
+
+    @property
+    def solve_seconds(self) -> float:
+        """Linear solves (factorisations and back-solves) and SNES bookkeeping."""
+        return max(0.0, self.seconds - self.assembly_seconds - self.return_map_seconds)
+
+
+class _FactorisationCounter:
+    """Numeric LU/Cholesky factorisations, as PETSc's own log counts them."""
+
+    def __init__(self):
+        PETSc.Log.begin()
+        self.events = [PETSc.Log.Event(name) for name in ("MatLUFactorNum", "MatCholFctrNum")]
+
+    def count(self) -> int:
+        return sum(int(e.getPerfInfo()["count"]) for e in self.events)
 
 
 class StepSolver:
-    """SNES on the problem's residual; every PETSc object has the `hopper_` prefix."""
+    """SNES on the problem's residual; every PETSc object has the `hopper_` prefix.
+
+    Jacobian modes (`solver.jacobian`):
+    - "frozen": assembled at the step's initial iterate (v^n, s^n) and reused for all its
+      iterations, as eq. (28) does: one assembly and one factorisation per step;
+    - "newton": reassembled every iteration;
+    - "refresh": kept across steps and reassembled only when an iteration contracts the
+      residual by less than `solver.refresh_ratio` (modified Newton).
+    SNES itself is set to ask every iteration (its lag options would not reset per step on
+    every PETSc the project supports); the callback decides.
+    """
 
     def __init__(self, problem, force_scale: float):
         self.problem = problem
-        spec = problem.scene.solver
+        self.spec = spec = problem.scene.solver
         comm = problem.comm
         self.jacobian_assemblies = 0
+        self.assembly_seconds = 0.0
+        self.factorisations = _FactorisationCounter()
 
-        lag = 1 if spec.jacobian == "newton" else spec.max_iterations + 1
+        # SNES asks for a Jacobian every iteration; `_jacobian` decides whether to assemble
+        # one. A matrix left untouched keeps its PETSc state, so the LU factors are reused.
         defaults = {
-            "snes_type": "newtonls", "snes_linesearch_type": "basic",
-            "snes_lag_jacobian": lag, "snes_lag_jacobian_persists": "false",
+            "snes_type": "newtonls", "snes_linesearch_type": spec.line_search,
             "snes_max_it": spec.max_iterations, "snes_rtol": spec.rtol,
             "snes_atol": spec.atol * force_scale, "snes_stol": 0.0,
-            "snes_divergence_tolerance": -1,
+            "snes_divergence_tolerance": spec.divergence_factor,
             "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
         }
         try:
@@ -93,6 +124,9 @@ class StepSolver:
         self.A.setOptionsPrefix(OPTIONS_PREFIX + "jacobian_")
         self.snes.setFromOptions()
         self.snes.getKSP().setFromOptions()
+        self.snes.setMonitor(self._record_norm)
+        self._norms: list[float] = []
+        self._have_jacobian = False
 
     # --- callbacks -----------------------------------------------------------------------
     def _set_iterate(self, x):
@@ -101,31 +135,55 @@ class StepSolver:
         self.problem.v.x.scatter_forward()
 
     def _residual(self, snes, x, b):
+        start = timer.perf_counter()
         self._set_iterate(x)
         with b.localForm() as local:
             local.set(0.0)
         p = self.problem
-        p.before_residual()
+        with np.errstate(all="ignore"):  # a diverging iterate is reported, not warned about
+            p.before_residual()
         dolfinx.fem.petsc.assemble_vector(b, p.residual_form)
         compat.apply_lifting(b, [p.jacobian_form], [p.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         compat.set_bc(b, p.bcs, x, -1.0)
+        self.assembly_seconds += timer.perf_counter() - start
+
+    def _record_norm(self, snes, iteration, norm):
+        self._norms.append(norm)
+
+    def _wants_jacobian(self) -> bool:
+        mode, norms = self.spec.jacobian, self._norms
+        if mode == "newton" or not self._have_jacobian:
+            return True
+        if mode == "frozen":
+            return len(norms) <= 1  # the step's first iteration: at (v^n, s^n)
+        return len(norms) >= 2 and norms[-1] > self.spec.refresh_ratio * norms[-2]
 
     def _jacobian(self, snes, x, A, P):
+        if not self._wants_jacobian():
+            return
+        self._have_jacobian = True
+        start = timer.perf_counter()
         self._set_iterate(x)
-        self.problem.before_jacobian()
+        with np.errstate(all="ignore"):
+            self.problem.before_jacobian()
         A.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(A, self.problem.jacobian_form, self.problem.bcs)
         A.assemble()
         self.jacobian_assemblies += 1
+        self.assembly_seconds += timer.perf_counter() - start
 
     # --- one step ------------------------------------------------------------------------
     def solve(self) -> StepResult:
-        """Solve the current step from v^n (the paper's initial iterate)."""
+        """Solve the current step from the problem's predictor (v^n in dynamic scenes, the
+        paper's initial iterate)."""
         p = self.problem
         start = timer.perf_counter()
-        assemblies = self.jacobian_assemblies
+        assemblies, factorisations = self.jacobian_assemblies, self.factorisations.count()
+        assembly_start, return_map_start = self.assembly_seconds, p.return_map_seconds
+        self._norms = []
         compat.petsc_vec(p.v_n).copy(self.x)
+        self.x.scale(p.predictor_scale)
         compat.set_bc(self.x, p.bcs)  # the iterate carries the step's prescribed values
         self.snes.solve(None, self.x)
         reason = self.snes.getConvergedReason()
@@ -139,74 +197,129 @@ class StepSolver:
             name = "NON_FINITE"
         elif ksp_reason < 0:
             name = f"LINEAR_SOLVER_{ksp_reason}"
+        return_map = p.return_map_seconds - return_map_start
         return StepResult(converged=converged, reason=name,
                           iterations=self.snes.getIterationNumber(), residual=residual,
                           linear_iterations=self.snes.getLinearSolveIterations(),
                           jacobian_assemblies=self.jacobian_assemblies - assemblies,
-                          seconds=timer.perf_counter() - start)
+                          factorisations=self.factorisations.count() - factorisations,
+                          seconds=timer.perf_counter() - start,
+                          assembly_seconds=self.assembly_seconds - assembly_start - return_map,
+                          return_map_seconds=return_map)
 
     def destroy(self):
         for obj in (self.snes, self.A, self.b, self.x):
             obj.destroy()
 
 
-def output_steps(times, t_end: float, dt: float, every: int) -> set[int]:
-    """Step numbers whose end time is an output time (the last step always is)."""
-    steps = max(1, int(math.ceil(t_end / dt - 1e-9)))
-    chosen = {steps}
-    for t in times:
-        if t <= t_end + 1e-12:
-            chosen.add(min(steps, max(1, int(round(t / dt)))))
-    if every:
-        chosen.update(range(every, steps + 1, every))
-    return chosen
+class TimeStepper:
+    """Step sizes: the scene's dt, landing on output times, halved after a failed step
+    (down to `time.dt_min`), doubled back after `time.grow_after` good steps, and capped by
+    the stress convection's Courant number if `time.max_cfl` is set."""
+
+    def __init__(self, spec, output_times):
+        self.spec = spec
+        self.dt = spec.dt
+        self.targets = sorted(t for t in output_times if 0 < t < spec.t_end) + [spec.t_end]
+        self.good_steps = 0
+
+    def finished(self, t: float) -> bool:
+        return t >= self.spec.t_end - 1e-9 * self.spec.dt
+
+    def propose(self, t: float, cfl_per_second: float = 0.0) -> float:
+        dt = self.dt
+        if self.spec.max_cfl > 0 and cfl_per_second > 0:
+            dt = min(dt, self.spec.max_cfl / cfl_per_second)
+        target = next(x for x in self.targets if x > t + 1e-9 * self.spec.dt)
+        if target - t < dt * (1 + 1e-6):
+            return target - t
+        # Don't leave a sliver before the target: split the rest evenly.
+        return (target - t) / math.ceil((target - t) / dt - 1e-9)
+
+    def accepted(self, iterations: int) -> None:
+        self.good_steps += 1
+        if self.dt < self.spec.dt and self.good_steps >= self.spec.grow_after:
+            self.dt, self.good_steps = min(self.spec.dt, 2 * self.dt), 0
+
+    def rejected(self, dt: float) -> bool:
+        """Halve; False if dt was already at the floor."""
+        self.good_steps = 0
+        if dt <= self.spec.dt_floor * (1 + 1e-9):
+            return False
+        self.dt = max(self.spec.dt_floor, dt / 2)
+        return True
 
 
 @dataclass
 class RunRecord:
     """What the time loop measured."""
-    history: list  # one dict per step
+    history: list  # one dict per attempted step (failed attempts have converged = 0)
     runtime_s: float
     jacobian_assemblies: int
+    factorisations: int
     iterations: int
+    retries: int
+    steps: int
 
 
 def simulate(problem, on_output=None, log=print) -> RunRecord:
-    """Backward Euler from t = 0 to t_end; `on_output(t)` after each output step."""
+    """Backward Euler from t = 0 to t_end; `on_output(t)` after each output step.
+
+    A step that fails (no convergence, a non-finite value, a failed linear solve) is retried
+    from the same committed state with half the step; SolverError once dt is at its floor.
+    """
     scene = problem.scene
-    dt, t_end = scene.time.dt, scene.time.t_end
-    steps = max(1, int(math.ceil(t_end / dt - 1e-9)))
-    outputs = output_steps(scene.output.times, t_end, dt, scene.output.every)
+    stepper = TimeStepper(scene.time, scene.output.times)
     full_weight = scene.material.rho * scene.loading.gravity * problem.assemble_total(
         1.0 * problem.ctx.dx)
     solver = StepSolver(problem, force_scale=max(full_weight, scene.material.E * 1e-6))
-    history, start, t = [], timer.perf_counter(), 0.0
+    history, start, t, step, retries = [], timer.perf_counter(), 0.0, 0, 0
+    pending_outputs = sorted(scene.output.times)
     try:
-        for step in range(1, steps + 1):
-            t_next = min(step * dt, t_end)
-            problem.set_time(t_next, t_next - t)
+        while not stepper.finished(t):
+            dt = stepper.propose(t, problem.convection_cfl_per_second())
+            problem.set_time(t + dt, dt)
             result = solver.solve()
-            history.append({"step": step, "time": t_next, "dt": t_next - t,
-                            "iterations": result.iterations, "residual": result.residual,
-                            "converged": int(result.converged),
-                            "jacobian_assemblies": result.jacobian_assemblies,
-                            "seconds": result.seconds})
+            row = {"step": step + 1, "time": t + dt, "dt": dt,
+                   "converged": int(result.converged), "reason": result.reason,
+                   "iterations": result.iterations, "residual": result.residual,
+                   "jacobian_assemblies": result.jacobian_assemblies,
+                   "factorisations": result.factorisations,
+                   "linear_iterations": result.linear_iterations,
+                   "seconds": result.seconds, "assembly_seconds": result.assembly_seconds,
+                   "solve_seconds": result.solve_seconds,
+                   "return_map_seconds": result.return_map_seconds}
+            history.append(row)
             if not result.converged:
-                error = SolverError(
-                    f"step {step} (t = {t_next:.6g} s, dt = {t_next - t:.3g} s) did not "
-                    f"converge: {result.reason} after {result.iterations} iterations, "
-                    f"residual {result.residual:.3e}")
-                error.history = history
-                raise error
+                retries += 1
+                where = (f"step {step + 1} (t = {t + dt:.6g} s, dt = {dt:.3g} s) did not "
+                         f"converge: {result.reason} after {result.iterations} iterations, "
+                         f"residual {result.residual:.3e}")
+                if not stepper.rejected(dt):
+                    error = SolverError(f"{where}; dt reached its floor "
+                                        f"{scene.time.dt_floor:.3g} s after {retries} retries")
+                    error.history, error.last_good_time = history, t
+                    raise error
+                log(f"{where}; retrying with dt = {stepper.dt:.3g} s")
+                continue
             problem.commit()
-            t = t_next
-            log(f"step {step:4d}  t = {t:8.4f} s  iterations {result.iterations:3d}  "
-                f"residual {result.residual:.2e}")
-            if on_output is not None and step in outputs:
+            step, t = step + 1, t + dt
+            stepper.accepted(result.iterations)
+            row.update(problem.step_quantities())
+            log(f"step {step:4d}  t = {t:8.4f} s  dt = {dt:.3g}  iterations "
+                f"{result.iterations:3d}  residual {result.residual:.2e}")
+            due = scene.output.every and step % scene.output.every == 0
+            while pending_outputs and pending_outputs[0] <= t + 1e-9 * dt:
+                pending_outputs.pop(0)
+                due = True
+            if on_output is not None and (due or stepper.finished(t)):
                 on_output(t)
     finally:
         assemblies = solver.jacobian_assemblies
+        factorisations = solver.factorisations.count()
         solver.destroy()
+    converged = [h for h in history if h["converged"]]
     return RunRecord(history=history, runtime_s=timer.perf_counter() - start,
-                     jacobian_assemblies=assemblies,
-                     iterations=sum(h["iterations"] for h in history))
+                     jacobian_assemblies=assemblies, factorisations=factorisations,
+                     iterations=sum(h["iterations"] for h in converged), retries=retries,
+                     steps=len(converged))

@@ -1,8 +1,13 @@
-"""Convergence of the quasi-static elastic operator (the `stress` term) on a manufactured
-solution: one step from a stress-free state, v prescribed on the boundary."""
+"""Convergence of the cell operator on a manufactured solution: one step from a stress-free
+state, v prescribed on the boundary. `elastic`: the quasi-static stress term alone;
+`dynamic`: stress, viscous, inertia and momentum convection together (the discharge's
+terms), solved by Newton since the convection makes it nonlinear."""
+import types
+
 import dolfinx.fem
 import dolfinx.fem.petsc
 import dolfinx.mesh
+import dolfinx.nls.petsc
 import numpy as np
 import pytest
 import ufl
@@ -14,54 +19,71 @@ from hopper_fenicsx.scene import MaterialSpec
 
 pytestmark = pytest.mark.parallel
 
+RHO, VISCOSITY = 1600.0, 1000.0
+
 
 def exact_velocity(x):
     return ufl.as_vector([ufl.sin(np.pi * x[0]) * ufl.cos(0.5 * np.pi * x[1]),
                           0.3 * x[0] * x[1] ** 2 + ufl.exp(0.5 * x[0])])
 
 
-def l2_error(n: int, degree: int) -> float:
+def scene_with(terms: str):
+    dynamic = terms == "dynamic"
+    return types.SimpleNamespace(
+        material=types.SimpleNamespace(rho=RHO, viscosity=VISCOSITY if dynamic else 0.0),
+        loading=types.SimpleNamespace(gravity=0.0, quasi_static=not dynamic))
+
+
+def l2_error(n: int, degree: int, terms: str) -> float:
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n)
     V = compat.vector_space(mesh, degree)
     Q = compat.quadrature_space(mesh, forms.quadrature_degree(degree), 4)
-    v, stress_n = dolfinx.fem.Function(V), dolfinx.fem.Function(Q)
+    v, v_n, stress_n = dolfinx.fem.Function(V), dolfinx.fem.Function(V), dolfinx.fem.Function(Q)
     material = MaterialSpec(E=5e7, nu=0.3)
     dt = dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.01))
     ctx = forms.FormContext(mesh=mesh, facet_tags=None, boundary_ids={},
-                            velocity_degree=degree, V=V, Q=Q, v=v, v_n=v, u=v,
-                            stress_n=stress_n, dt=dt, time=dt, gravity=None, E=material.E)
+                            velocity_degree=degree, V=V, Q=Q, v=v, v_n=v_n, u=v,
+                            stress_n=stress_n, dt=dt, inverse_dt=dolfinx.fem.Constant(
+                                mesh, PETSc.ScalarType(100.0)),
+                            time=dt, gravity=None, E=material.E)
     elastic = forms.ElasticMaterial(material, ctx)
+    scene = scene_with(terms)
     x = ufl.SpatialCoordinate(mesh)
     v_exact = exact_velocity(x)
     stress_exact = forms.as_tensor2(forms.elastic_stress_increment(
         dt * forms.strain_vector(v_exact), elastic.lmbda, elastic.shear_modulus))
-    body_force = -ufl.div(stress_exact)
-    # The residual's stress term is the operator under test; linear in v, so one solve.
-    F = forms.bulk_terms(ctx, elastic, _NoGravityScene())["stress"] \
-        - ufl.dot(body_force, ctx.w) * ufl.dx(degree=2 * degree + 2)
-    a = ufl.derivative(F, v, ufl.TrialFunction(V))
-    L = -ufl.replace(F, {v: ufl.as_vector([0.0, 0.0])})
+    source = -ufl.div(stress_exact)
+    if terms == "dynamic":
+        source += (-ufl.div(forms.viscous_stress(v_exact, VISCOSITY))
+                   + RHO * v_exact / dt + RHO * ufl.grad(v_exact) * v_exact)
+    named = forms.bulk_terms(ctx, elastic, scene)
+    assert set(named) == ({"stress"} if terms == "elastic" else
+                          {"stress", "viscous", "inertia", "momentum_convection"})
+    F = forms.residual(named) - ufl.dot(source, ctx.w) * ufl.dx(degree=2 * degree + 2)
     boundary = dolfinx.mesh.locate_entities_boundary(mesh, 1, lambda X: np.full(X.shape[1], True))
     g = dolfinx.fem.Function(V)
     g.interpolate(dolfinx.fem.Expression(v_exact, compat.interpolation_points(V)))
     bc = dolfinx.fem.dirichletbc(g, dolfinx.fem.locate_dofs_topological(V, 1, boundary))
-    problem = dolfinx.fem.petsc.LinearProblem(
-        a, L, bcs=[bc], u=v, petsc_options={"ksp_type": "preonly", "pc_type": "lu",
-                                            "pc_factor_mat_solver_type": "mumps"})
-    problem.solve()
+    problem = dolfinx.fem.petsc.NonlinearProblem(F, v, bcs=[bc])
+    newton = dolfinx.nls.petsc.NewtonSolver(mesh.comm, problem)
+    newton.convergence_criterion = "incremental"
+    newton.rtol, newton.atol, newton.max_it = 1e-11, 1e-13, 10
+    ksp = newton.krylov_solver
+    ksp.setType("preonly")
+    ksp.getPC().setType("lu")
+    ksp.getPC().setFactorSolverType("mumps")
+    iterations, converged = newton.solve(v)
+    assert converged
+    assert iterations <= (2 if terms == "elastic" else 8)  # linear: the 2nd checks
     error = dolfinx.fem.assemble_scalar(dolfinx.fem.form(
         ufl.inner(v - v_exact, v - v_exact) * ufl.dx(degree=2 * degree + 2)))
     return np.sqrt(mesh.comm.allreduce(error, op=MPI.SUM))
 
 
-class _NoGravityScene:
-    class loading:
-        gravity = 0.0
-
-
+@pytest.mark.parametrize("terms", ["elastic", "dynamic"])
 @pytest.mark.parametrize("degree, minimum_rate", [(1, 1.8), (2, 2.8)])
-def test_manufactured_solution_rate(degree, minimum_rate):
+def test_manufactured_solution_rate(degree, minimum_rate, terms):
     sizes = [8, 16, 32]
-    errors = [l2_error(n, degree) for n in sizes]
+    errors = [l2_error(n, degree, terms) for n in sizes]
     rates = -np.polyfit(np.log(sizes), np.log(errors), 1)[0]
-    assert rates >= minimum_rate, f"P{degree}: errors {errors}, rate {rates:.2f}"
+    assert rates >= minimum_rate, f"P{degree} {terms}: errors {errors}, rate {rates:.2f}"
