@@ -1,0 +1,173 @@
+"""Explicit convection of the stress history: s* = s - dt v.grad s.
+
+The history lives in a quadrature space, which has no gradient, so the convective term is
+not written as v.grad s. It is replaced by a first-order upwind exchange between cells,
+applied pointwise so that each stored point keeps its own value.
+
+The scheme
+----------
+For a cell K with outward normal n_K, a step dt of the committed velocity v moves into K,
+through its boundary, the fraction
+
+    theta_K = dt / |K| * integral over dK of max(-v.n_K, 0) ds
+
+of its area. That material carries the content of the cell it comes from: the cell mean of the
+neighbour across an interior facet, and K's own mean across a boundary facet (zero gradient at
+an inflow boundary, e.g. the free top surface through which material enters). Summed,
+
+    I_K = dt / |K| * [ sum over interior facets f of dK of
+                          integral over f of max(-v.n_K, 0) * mean_nbr(f) ds
+                     + integral over the boundary facets of dK of max(-v.n, 0) * mean_K ds ].
+
+Here mean_X is the quadrature-weighted mean of the values stored in cell X. Every point q of K
+is then updated as
+
+    s*_q = (1 - theta_K) s_q + I_K.
+
+The inflow replaces the fraction theta_K of each point's value with the incoming mean.
+
+Properties
+----------
+- Consistency: since I_K = sum_f theta_f mean_f with sum_f theta_f = theta_K, the update can be
+  written s*_q = s_q + sum_f theta_f (mean_f - s_q). A uniform s therefore stays exactly uniform
+  (up to rounding) in any velocity field, divergence-free or not.
+- Bounds: if theta_K <= 1 the new value is a convex combination of s_q and neighbouring means,
+  so the global maximum never grows and the minimum never falls. The Courant number of the
+  scheme is `cfl() = max_K theta_K`, the largest fraction of a cell replaced in one step.
+  Above 1 the weight 1 - theta_K is negative and the bounds, and stability, are lost.
+- Accuracy: first order (it smears like upwind finite volumes). The pointwise form keeps the
+  variation inside a cell, scaled down by (1 - theta_K) in each step.
+- It is not conservative: it is the advective form of the transport, which is what a stress
+  history needs.
+
+Implementation
+--------------
+theta and I are UFL forms tested with DG0 functions and compiled once. Interior facets (dS)
+give each side the inflow through its own normal, n('+') or n('-'), times the other side's
+mean. Exterior facets (ds) multiply by the cell's own mean. Every `apply` fills the DG0
+cell-mean Function from the quadrature array, re-assembles both forms for the current v and dt,
+divides by the cell areas (assembled once, exact) and updates the points with NumPy.
+The cell means use the reference weights of the history's quadrature rule, which is exact
+for affine cells (straight-sided simplices, the project's meshes). The facet rule (degree 4 by
+default, exact for the P2 normal velocity of a facet) is not exact where v.n changes sign
+inside a facet, but theta and I use the same points, so the properties above still hold.
+
+In parallel the mesh must ghost the cells that share a facet with another rank
+(GhostMode.shared_facet), so that a process-boundary facet sees both of its cells. The
+assembled DG0 vectors are summed into their owners, then scattered to the ghosts. The input
+array covers the owned and ghost points (the caller keeps it scattered); the cell means are
+scattered forward too, so the owners' values win. The result covers the owned and ghost points
+and is already consistent across ranks. The velocity's ghost values must be current (the
+solver scatters it forward).
+"""
+from __future__ import annotations
+
+import dolfinx.fem
+import dolfinx.fem.petsc
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from . import compat
+
+
+class StressConvection:
+    """s* = s - dt v.grad s for a history in the quadrature space Q (pointwise upwind).
+
+    mesh, Q: the mesh and the history's quadrature space of `quadrature_degree`, with any
+    number of values per point. velocity: a vector Function (read at every call, so it can
+    be the committed velocity that the solver updates). dt: a Constant (read at every call).
+    `active`, `cfl()` and `apply()` are collective.
+    """
+
+    def __init__(self, mesh, Q, velocity, dt, quadrature_degree: int,
+                 facet_quadrature_degree: int = 4):
+        self.mesh, self.Q, self.velocity, self.dt = mesh, Q, velocity, dt
+        self.comm = mesh.comm
+        self.bs = Q.dofmap.index_map_bs
+        tdim = mesh.topology.dim
+        mesh.topology.create_connectivity(tdim - 1, tdim)
+        cell_map = mesh.topology.index_map(tdim)
+        self._owned_cells = cell_map.size_local
+
+        weights = compat.quadrature_weights(mesh, quadrature_degree)
+        self._point_dofs = compat.cell_dofs(Q)  # (cells, points): block indices
+        if self._point_dofs.shape[1] != len(weights):
+            raise ValueError(f"Q has {self._point_dofs.shape[1]} points per cell, the "
+                             f"degree-{quadrature_degree} rule {len(weights)}")
+        self._weights = weights / weights.sum()
+
+        scalar0 = compat.scalar_space(mesh, "DG", 0)
+        vector0 = compat.tensor_dg_space(mesh, 0, self.bs)
+        self._scalar_cell = compat.cell_dofs(scalar0)[:, 0]
+        self._vector_cell = compat.cell_dofs(vector0)[:, 0]
+        self._mean = dolfinx.fem.Function(vector0, name="cell_mean")
+        self._theta = dolfinx.fem.Function(scalar0)
+        self._inflow = dolfinx.fem.Function(vector0)
+        area = dolfinx.fem.Function(scalar0)
+
+        w, z = ufl.TestFunction(scalar0), ufl.TestFunction(vector0)
+        n, v, m = ufl.FacetNormal(mesh), velocity, self._mean
+        metadata = {"quadrature_degree": facet_quadrature_degree}
+        dS = ufl.Measure("dS", domain=mesh, metadata=metadata)
+        ds = ufl.Measure("ds", domain=mesh, metadata=metadata)
+        inflow = ufl.max_value(-ufl.dot(v, n), 0.0)  # into the cell whose normal n is
+        in_plus = ufl.max_value(-ufl.dot(v("+"), n("+")), 0.0)
+        in_minus = ufl.max_value(-ufl.dot(v("-"), n("-")), 0.0)
+        self._theta_form = dolfinx.fem.form(
+            dt * (in_plus * w("+") + in_minus * w("-")) * dS + dt * inflow * w * ds)
+        self._inflow_form = dolfinx.fem.form(
+            dt * (in_plus * ufl.inner(m("-"), z("+")) + in_minus * ufl.inner(m("+"), z("-"))) * dS
+            + dt * inflow * ufl.inner(m, z) * ds)
+        self._assemble(dolfinx.fem.form(w * ufl.dx(domain=mesh)), area)
+        self._area = area.x.array[self._scalar_cell]
+
+    # --- assembly -------------------------------------------------------------------------
+
+    @staticmethod
+    def _assemble(form, function) -> None:
+        """function <- assembled DG0 vector, summed into owners and scattered to ghosts."""
+        vec = compat.petsc_vec(function)
+        with vec.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(vec, form)
+        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        vec.ghostUpdate(addv=PETSc.InsertMode.INSERT, mode=PETSc.ScatterMode.FORWARD)
+
+    def _cell_theta(self) -> np.ndarray:
+        """theta_K of every local cell (ghosts too) for the current velocity and dt."""
+        self._assemble(self._theta_form, self._theta)
+        return self._theta.x.array[self._scalar_cell] / self._area
+
+    # --- public -----------------------------------------------------------------------------
+
+    @property
+    def active(self) -> bool:
+        """Whether the velocity is nonzero anywhere (on any rank)."""
+        local = bool(np.any(self.velocity.x.array != 0.0))
+        return self.comm.allreduce(local, op=MPI.LOR)
+
+    def cfl(self) -> float:
+        """The scheme's Courant number max_K theta_K over all ranks: the largest fraction of a
+        cell's content replaced in one step. The update is bounded while it is <= 1."""
+        theta = self._cell_theta()[:self._owned_cells]
+        return self.comm.allreduce(float(theta.max()) if theta.size else 0.0, op=MPI.MAX)
+
+    def apply(self, values: np.ndarray) -> np.ndarray:
+        """s* for the point values of Q in its dof order, shape (owned + ghost points, bs)
+        (a flat array is accepted too); a new array of the same shape."""
+        values = np.asarray(values)
+        if not self.active:
+            return values.copy()
+        s = values.reshape(-1, self.bs)
+        cell_values = s[self._point_dofs]  # (cells, points, bs)
+        means = np.einsum("q,cqj->cj", self._weights, cell_values)
+        self._mean.x.array.reshape(-1, self.bs)[self._vector_cell] = means
+        self._mean.x.scatter_forward()
+        theta = self._cell_theta()
+        self._assemble(self._inflow_form, self._inflow)
+        inflow = self._inflow.x.array.reshape(-1, self.bs)[self._vector_cell] / self._area[:, None]
+        out = s.copy()
+        out[self._point_dofs] = (1.0 - theta)[:, None, None] * cell_values + inflow[:, None, :]
+        return out.reshape(values.shape)
