@@ -2,7 +2,7 @@
 # dist-packages, and a python3 found first on PATH (pyenv, conda) does not see it.
 PYTHON ?= /usr/bin/python3
 MPIRUN ?= mpirun
-OUT ?= results/fill
+OUT ?= results/discharge
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEBIAN_PACKAGES := python3-dolfinx python3-gmsh python3-h5py python3-mpi4py python3-petsc4py \
 	python3-pytest python3-matplotlib openmpi-bin libopenblas0-pthread gcc
@@ -24,8 +24,8 @@ deps:  ## install the Debian packages that are missing (nothing else is download
 		$(SUDO) env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq --no-install-recommends $$missing; \
 	fi
 
-demo: deps  ## the main job: fill the default bin-hopper, write results/fill
-	$(PYTHON) run.py fill -o $(OUT)
+demo: deps  ## the main job: the paper's discharge on 2 cores, write results/discharge
+	$(MPIRUN) -n 2 $(PYTHON) run.py discharge -o $(OUT)
 
 test: deps test-serial test-parallel  ## the whole suite, serial then under mpirun -n 2
 

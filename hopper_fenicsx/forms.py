@@ -246,7 +246,12 @@ class MohrCoulombMaterial(_StressHistory):
         self.update()
         self.values(self.ctx.stress_n)[:] = self._result.stress
         self.plastic_strain.x.array[:] += self._result.equivalent_plastic_strain
-        self.yielded.x.array[:] = self._result.yielded.astype(float)
+        # "yielded": the committed stress mobilises the full strength (it lies on the yield
+        # surface), whether or not this particular step flowed: the plastic zone of the state.
+        stress = self._result.stress
+        scale = np.linalg.norm(stress, axis=1) + self.point_material.c + 1.0
+        on_surface = self.maths.yield_function(stress, self.point_material) >= -1e-6 * scale
+        self.yielded.x.array[:] = (on_surface | self._result.yielded).astype(float)
 
     def output_fields(self) -> dict:
         return {"equivalent_plastic_strain": self.plastic_strain, "yielded": self.yielded}

@@ -152,7 +152,9 @@ class Problem:
         self._pending_load_rate = rate
         for boundary in self.boundaries:
             boundary.update(t)
+        start = time.perf_counter()
         self.material.begin_step()
+        self.return_map_seconds += time.perf_counter() - start
 
     def before_residual(self) -> None:
         """Constitutive update on the current iterate (the trial state)."""
@@ -191,7 +193,9 @@ class Problem:
 
     def commit(self) -> None:
         """The converged step becomes history (the order matters: u last)."""
+        start = time.perf_counter()
         self.material.commit()
+        self.return_map_seconds += time.perf_counter() - start
         for boundary in self.boundaries:
             boundary.commit()
         dt = float(self.ctx.dt.value)

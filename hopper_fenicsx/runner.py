@@ -66,11 +66,12 @@ def _preceding_scene(scene: Scene) -> Scene | None:
     if first.initial.from_scene:
         raise SceneError("initial.from_scene", f"'{name}' itself starts from another scene; "
                          "chain at most one preceding scene")
-    if first.mesh_path() != scene.mesh_path() or (scene.mesh_path() is None
-                                                  and first.geometry != scene.geometry):
-        raise SceneError("initial.from_scene",
-                         f"'{name}' runs on a different mesh or geometry than this scene")
-    return first
+    # The initial state belongs to this scene's bin and material: the preceding scene runs
+    # on this scene's mesh, with its material (but its own viscosity: a quasi-static fill's
+    # velocity is a loading rate, not a flow), and keeps its own loading, walls and solver.
+    material = dataclasses.replace(scene.material, viscosity=first.material.viscosity)
+    return first.replace(geometry=scene.geometry, mesh=scene.mesh, material=material,
+                         base_dir=scene.base_dir)
 
 
 def _run_preceding(scene: Scene, mesh_file: Path, comm, log) -> Problem:

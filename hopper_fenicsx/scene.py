@@ -124,6 +124,7 @@ class TimeSpec:
 
 JACOBIAN_MODES = ("frozen", "newton", "refresh")
 LINE_SEARCHES = ("basic", "bt", "l2", "cp")
+TANGENTS = ("consistent", "elastic")  # the Jacobian's stress block
 
 
 @dataclass(frozen=True)
@@ -133,7 +134,7 @@ class SolverSpec:
     # "refresh": kept across steps, reassembled when an iteration contracts by less than
     # refresh_ratio
     jacobian: str = "frozen"
-    tangent: str = "consistent"  # stress block of the Jacobian: "consistent" | "elastic"
+    tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     line_search: str = "basic"  # PETSc SNES line search: basic (none), bt, l2, cp
     refresh_ratio: float = 0.5
     max_iterations: int = 200
@@ -147,8 +148,8 @@ class SolverSpec:
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
         _require(self.jacobian in JACOBIAN_MODES, "solver.jacobian",
                  f"'{self.jacobian}' is not one of {', '.join(JACOBIAN_MODES)}")
-        _require(self.tangent in ("consistent", "elastic"), "solver.tangent",
-                 f"'{self.tangent}' is not one of consistent, elastic")
+        _require(self.tangent in TANGENTS, "solver.tangent",
+                 f"'{self.tangent}' is not one of {', '.join(TANGENTS)}")
         _require(self.line_search in LINE_SEARCHES, "solver.line_search",
                  f"'{self.line_search}' is not one of {', '.join(LINE_SEARCHES)}")
         _require(0 < self.refresh_ratio < 1, "solver.refresh_ratio",

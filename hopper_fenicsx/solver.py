@@ -71,9 +71,14 @@ class _FactorisationCounter:
     def __init__(self):
         PETSc.Log.begin()
         self.events = [PETSc.Log.Event(name) for name in ("MatLUFactorNum", "MatCholFctrNum")]
+        self._base = self._total()
+
+    def _total(self) -> int:
+        return sum(int(e.getPerfInfo()["count"]) for e in self.events)
 
     def count(self) -> int:
-        return sum(int(e.getPerfInfo()["count"]) for e in self.events)
+        """Factorisations since this counter was made (an earlier solver's do not count)."""
+        return self._total() - self._base
 
 
 class StepSolver:

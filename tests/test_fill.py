@@ -1,9 +1,11 @@
 """The filled bin at rest, against closed forms: equilibrium, Janssen, Coulomb, v.n = 0,
 and no creep under constant gravity. One run (fill, then hold as long again) serves all."""
+import dolfinx.fem
 import numpy as np
 import pytest
+import ufl
 
-from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx import compat, load_scene, run_scene
 from hopper_fenicsx.io import read_csv
 from hopper_fenicsx.references import janssen_pressure
 
@@ -39,6 +41,43 @@ def test_output_contract(filled):
     for key in ("dofs", "ranks", "runtime_s", "steps", "iterations", "jacobian_assemblies",
                 "weight", "reaction_vertical", "equilibrium_error", "dolfinx_version"):
         assert key in result.summary
+
+
+def test_frozen_jacobian_bookkeeping(filled):
+    """The paper's quasi-Newton: a step that iterates assembles one Jacobian, at its start,
+    and PETSc factors it once; a step whose predictor already solves it assembles none."""
+    _, result, _ = filled
+    history = read_csv(result.directory / "history.csv")
+    assert result.summary["jacobian_mode"] == "frozen"
+    for h in history:
+        assert h["jacobian_assemblies"] == (1 if h["iterations"] > 0 else 0)
+        assert h["factorisations"] == h["jacobian_assemblies"]
+    assert result.summary["factorisations"] == result.summary["jacobian_assemblies"] \
+        == sum(h["jacobian_assemblies"] for h in history)
+    assert history[0]["iterations"] > 10  # the yielding first step is the hard one
+
+
+def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
+    """The fill yields along the walls and the hopper, not in the bin's core."""
+    _, result, _ = filled
+    problem = result.problem
+    yielded = problem.material.yielded
+    X = ufl.SpatialCoordinate(problem.mesh)
+    # The scalar and the 4-value quadrature spaces number their points alike.
+    x = compat.quadrature_values(
+        dolfinx.fem.Expression(ufl.as_vector([X[0], X[1], 0.0, 0.0]),
+                               compat.quadrature_points(problem.mesh, 2)), problem.ctx.Q)
+    flags = yielded.x.array
+    geometry = problem.scene.geometry
+    core = (np.abs(x[:, 0]) < 0.2) & (x[:, 1] > geometry.transition_y + 0.5) \
+        & (x[:, 1] < geometry.top_y - 0.5)
+    near_wall = (np.abs(x[:, 0]) > 0.45) & (x[:, 1] > geometry.transition_y + 0.2)
+    fraction = lambda mask: (comm.allreduce(float(flags[mask].sum())) /  # noqa: E731
+                             max(1, comm.allreduce(int(mask.sum()))))
+    assert fraction(core) < 0.05
+    assert fraction(near_wall) > max(0.3, 5 * fraction(core))  # measured 0.44
+    text = (result.directory / "fields.xdmf").read_text()
+    assert 'Name="yielded"' in text and 'Name="equivalent_plastic_strain"' in text
 
 
 def test_global_equilibrium(filled):

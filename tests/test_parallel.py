@@ -1,5 +1,5 @@
-"""Serial and `mpirun -n 2` runs of the default fill give the same wall pressures, and only
-rank 0 prints."""
+"""Serial and `mpirun -n 2` runs give the same wall pressures (the fill, and a short
+discharge), and only rank 0 prints."""
 import numpy as np
 
 from hopper_fenicsx.io import read_csv
@@ -25,3 +25,21 @@ def test_two_ranks_match_serial(tmp_path, run_cli):
     serial_lines = [l for l in results[0][1].splitlines() if l.startswith("step")]
     parallel_lines = [l for l in results[2][1].splitlines() if l.startswith("step")]
     assert len(parallel_lines) == len(serial_lines) == 10
+
+
+def test_discharge_two_ranks_match_serial(tmp_path, run_cli):
+    """Ten discharge steps after the gate opens: Newton with line search, the return maps,
+    the stress convection across the process boundary, all to solver tolerance."""
+    pressures = {}
+    for ranks in (0, 2):
+        out = tmp_path / f"discharge{ranks}"
+        status, _, stderr = run_cli("discharge", "-o", out, "--set=time.dt=0.004",
+                                    "--set=time.t_end=0.04", "--set=output.times=[]",
+                                    mpi_ranks=ranks)
+        assert status == 0, stderr
+        rows = [r for r in read_csv(out / "wall_pressure.csv") if r["time"] > 0]
+        rows.sort(key=lambda r: (r["wall"], round(r["x"], 9), round(r["y"], 9)))
+        pressures[ranks] = np.array([r["p_n"] for r in rows])
+    assert len(pressures[0]) == len(pressures[2]) > 100
+    difference = np.max(np.abs(pressures[2] - pressures[0])) / np.max(np.abs(pressures[0]))
+    assert difference < 1e-5

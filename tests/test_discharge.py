@@ -1,0 +1,129 @@
+"""Discharge: the behaviour the paper reports (Figs. 3-4), mass balance, the solver's
+bookkeeping, and a run made to fail.
+
+The default scene runs 2 s and takes minutes (README); these tests run it with dt = 0.004 s
+over 0.3 s, which the measured default run shows is long enough for the rate to settle (it
+does within 0.05 s of the gate opening)."""
+import json
+
+import numpy as np
+import pytest
+
+from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.io import HISTORY_COLUMNS, read_csv
+
+pytestmark = pytest.mark.parallel
+
+SHORT = ["time.dt=0.004", "time.t_end=0.3", "output.times=[0.1, 0.2, 0.3]"]
+
+
+@pytest.fixture(scope="module")
+def discharged(shared_dir, comm):
+    scene = load_scene("discharge", SHORT)
+    result = run_scene(scene, shared_dir / "discharge", comm, quiet=True)
+    rows = read_csv(result.directory / "wall_pressure.csv")
+    history = read_csv(result.directory / "history.csv")
+    return scene, result, rows, history
+
+
+def hopper_profile(rows, t):
+    sel = [r for r in rows if r["wall"] == "hopper_wall" and abs(r["time"] - t) < 1e-9]
+    y = np.array([r["y"] for r in sel])
+    return y, np.array([r["p_n"] for r in sel])
+
+
+def settled(history):
+    """Converged steps in the last third of the run, with their step sizes as weights."""
+    good = [h for h in history if h["converged"] == 1]
+    t_end = good[-1]["time"]
+    last = [h for h in good if h["time"] > 2 * t_end / 3]
+    weights = np.array([h["dt"] for h in last])
+    return last, weights / weights.sum()
+
+
+def test_output_contract(discharged):
+    scene, result, rows, history = discharged
+    out = result.directory
+    for name in ("fields.xdmf", "wall_pressure.csv", "history.csv", "summary.json",
+                 "figures/fig3_bin_wall.png", "figures/fig4_hopper_wall.png",
+                 "figures/discharge_rate.png"):
+        assert (out / name).exists(), name
+    assert list(history[0]) == HISTORY_COLUMNS
+    summary = json.loads((out / "summary.json").read_text())
+    for key in ("jacobian_assemblies", "factorisations", "retries", "mean_iterations_per_step"):
+        assert key in summary
+    assert {"inertia", "momentum_convection", "viscous"} <= set(summary["terms"])
+    # The output starts from the filled state and lands on the requested times.
+    assert sorted({r["time"] for r in rows}) == pytest.approx([0.0, 0.1, 0.2, 0.3])
+
+
+def test_newton_bookkeeping(discharged):
+    """Full Newton (the scene's mode) assembles and factors once per iteration."""
+    *_, history = discharged
+    good = [h for h in history if h["converged"] == 1]
+    assert len(good) == 75
+    for h in good:
+        assert h["jacobian_assemblies"] == h["iterations"] > 0
+        assert h["factorisations"] == h["jacobian_assemblies"]
+        assert h["linear_iterations"] == h["iterations"]  # preonly LU: one apiece
+
+
+def test_outlet_pressure_falls_after_the_gate_opens(discharged):
+    _, _, rows, _ = discharged
+    y0, p0 = hopper_profile(rows, 0.0)
+    y1, p1 = hopper_profile(rows, 0.3)
+    top = y0.max()
+    near_outlet = y0 < 0.2 * top
+    assert p1[y1 < 0.2 * top].mean() < 0.8 * p0[near_outlet].mean()
+
+
+def test_hopper_pressure_moves_up_toward_the_transition(discharged):
+    """The pressure-weighted mean height of the hopper wall's load rises during discharge
+    (the stations next to the singular transition corner are left out)."""
+    _, _, rows, _ = discharged
+    heights = []
+    for t in (0.0, 0.3):
+        y, p = hopper_profile(rows, t)
+        keep = y < 0.9 * y.max()
+        heights.append(np.sum(y[keep] * p[keep]) / np.sum(p[keep]))
+    hopper_height = max(r["y"] for r in rows if r["wall"] == "hopper_wall")
+    assert heights[1] > heights[0] + 0.05 * hopper_height
+
+
+def test_discharge_rate_settles(discharged):
+    *_, history = discharged
+    last, _ = settled(history)
+    rates = np.array([h["discharge_rate"] for h in last])
+    assert rates.min() > 0
+    assert (rates.max() - rates.min()) / rates.mean() < 0.10
+
+
+def test_inflow_equals_outflow_once_settled(discharged):
+    """psi = 0 and a stiff bulk: the flow keeps its volume, so what leaves enters."""
+    *_, history = discharged
+    last, weights = settled(history)
+    outflow = np.sum(weights * [h["discharge_rate"] for h in last])
+    inflow = np.sum(weights * [h["inflow_rate"] for h in last])
+    assert abs(inflow - outflow) < 0.02 * outflow
+
+
+def test_absurd_step_fails_cleanly(tmp_path, run_cli, comm):
+    """Steps of 1 s with 5 iterations cannot converge: the run halves dt down to its floor,
+    records every attempt, exits 1 naming the step, and keeps the output so far."""
+    if comm.size > 1:
+        pytest.skip("runs its own processes")
+    out = tmp_path / "absurd"
+    status, stdout, stderr = run_cli(
+        "discharge", "-o", out, "--set=time.dt=1.0", "--set=time.t_end=2.0", "--set=time.dt_min=0.25",
+        "--set=solver.max_iterations=5", "--set=output.times=[]")
+    assert status == 1
+    message = stderr.strip().splitlines()[-1]
+    assert message.startswith("error: step 1 (t = ") and "dt reached its floor" in message
+    assert not out.exists()
+    failed = out.with_name("absurd.failed")
+    history = read_csv(failed / "history.csv")
+    assert [h["dt"] for h in history] == [1.0, 0.5, 0.25]
+    assert all(h["converged"] == 0 for h in history)
+    rows = read_csv(failed / "wall_pressure.csv")  # the filled state, readable
+    assert {r["time"] for r in rows} == {0.0} and len(rows) > 50
+    assert (failed / "fields.xdmf").exists() and (failed / "fields.h5").exists()
