@@ -80,6 +80,19 @@ def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
     assert 'Name="yielded"' in text and 'Name="equivalent_plastic_strain"' in text
 
 
+def test_full_newton_reaches_the_same_wall_pressures(filled, shared_dir, comm):
+    _, result, rows = filled
+    scene = load_scene("fill", [f"time.t_end={FILL_END}", "output.times=[]",
+                                "solver.jacobian=newton", "solver.line_search=bt"])
+    newton = run_scene(scene, shared_dir / "fill-newton", comm, quiet=True)
+    assert newton.summary["jacobian_assemblies"] == newton.summary["iterations"]
+    frozen = stations(rows, "bin_wall", FILL_END)["p_n"], stations(rows, "hopper_wall", FILL_END)["p_n"]
+    others = read_csv(newton.directory / "wall_pressure.csv")
+    full = stations(others, "bin_wall", FILL_END)["p_n"], stations(others, "hopper_wall", FILL_END)["p_n"]
+    for a, b in zip(frozen, full):
+        assert np.max(np.abs(a - b)) < 1e-7 * np.max(np.abs(a))
+
+
 def test_global_equilibrium(filled):
     _, result, _ = filled
     assert result.summary["equilibrium_error"] < 5e-3
