@@ -86,11 +86,15 @@ def test_full_newton_reaches_the_same_wall_pressures(filled, shared_dir, comm):
                                 "solver.jacobian=newton", "solver.line_search=bt"])
     newton = run_scene(scene, shared_dir / "fill-newton", comm, quiet=True)
     assert newton.summary["jacobian_assemblies"] == newton.summary["iterations"]
-    frozen = stations(rows, "bin_wall", FILL_END)["p_n"], stations(rows, "hopper_wall", FILL_END)["p_n"]
     others = read_csv(newton.directory / "wall_pressure.csv")
-    full = stations(others, "bin_wall", FILL_END)["p_n"], stations(others, "hopper_wall", FILL_END)["p_n"]
-    for a, b in zip(frozen, full):
-        assert np.max(np.abs(a - b)) < 1e-7 * np.max(np.abs(a))
+    for wall in ("bin_wall", "hopper_wall"):
+        # Match stations by position: nodes at equal arc length may be listed in any order.
+        a, b = (sorted((round(r["x"], 9), round(r["y"], 9), r["p_n"]) for r in table
+                       if r["wall"] == wall and abs(r["time"] - FILL_END) < 1e-9)
+                for table in (rows, others))
+        assert [p[:2] for p in a] == [p[:2] for p in b]
+        pa, pb = np.array([p[2] for p in a]), np.array([p[2] for p in b])
+        assert np.max(np.abs(pa - pb)) < 1e-7 * np.max(np.abs(pa))
 
 
 def test_global_equilibrium(filled):
