@@ -196,7 +196,7 @@ def main(argv=None) -> int:
     parser.add_argument("--set", dest="overrides", action="append", default=[],
                         metavar="KEY=VALUE", help="override a scene field, e.g. material.E=5e7")
     parser.add_argument("--petsc", default=None,
-                        help='extra PETSc options, e.g. "-snes_type newtonls -snes_lag_jacobian 1"')
+                        help='extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"')
     parser.add_argument("-q", "--quiet", action="store_true")
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD

@@ -142,7 +142,7 @@ class SolverSpec:
     atol: float = 1e-11  # on the residual norm, relative to the fill's weight
     divergence_factor: float = 1e6  # a residual this many times the first one diverges
     penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
-    petsc: str = ""  # extra PETSc options, e.g. "-snes_type newtonls -snes_lag_jacobian 1"
+    petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
 
     def __post_init__(self):
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")

@@ -1,10 +1,9 @@
-"""PETSc SNES for one backward-Euler step, and the time loop that drives it.
+"""PETSc SNES for one backward-Euler step, step control, and the time loop that drives them.
 
-Default: the paper's quasi-Newton iteration (eq. 28). The Jacobian is assembled once, at
-the start of each step (at v^n and the committed history), and reused for every iteration of
-that step: `-snes_lag_jacobian` is larger than the iteration cap and does not persist across
-solves, so with LU one factorisation serves the whole step. `solver.jacobian = "newton"` (or
-`--petsc "-snes_lag_jacobian 1"`) gives full Newton; any SNES type is an option away.
+`solver.jacobian` picks how often the Jacobian is assembled: "frozen" is the paper's
+quasi-Newton iteration (eq. 28: once per step, at the step's first iterate, so LU factors
+once and every further iteration is a back-solve), "newton" every iteration, "refresh" when
+convergence slows. Any SNES type or line search is a PETSc option away (`--petsc`).
 """
 from __future__ import annotations
 
