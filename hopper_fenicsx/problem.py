@@ -93,6 +93,7 @@ class Problem:
         self.predictor_scale = 1.0  # initial iterate of a step: predictor_scale * v^n
         self._load_rate = self._pending_load_rate = 0.0
         self._flux_forms = {}
+        self._cfl_per_second = 0.0  # of v^n; at rest until a step is committed
 
         degree = scene.solver.degree
         V = compat.vector_space(self.mesh, degree)
@@ -168,11 +169,14 @@ class Problem:
         self.return_map_seconds += time.perf_counter() - start
 
     def convection_cfl_per_second(self) -> float:
-        """The stress convection's Courant number per second of step, at v^n (0: none)."""
+        """The stress convection's Courant number per second of step, at v^n (0: none).
+        Measured once per committed step, in `commit`."""
+        return self._cfl_per_second
+
+    def _measure_cfl_per_second(self) -> float:
         if self.convection is None or not self.convection.active:
             return 0.0
-        dt = float(self.ctx.dt.value)
-        return self.convection.cfl() / dt
+        return self.convection.cfl() / float(self.ctx.dt.value)
 
     def mass_flux(self, name: str) -> float:
         """Outward mass flux rho v.n through a boundary part (kg/s per metre depth)."""
@@ -188,7 +192,7 @@ class Problem:
         """Per-step figures for history.csv, of the step just committed."""
         out = {"discharge_rate": self.mass_flux("outlet"), "inflow_rate": -self.mass_flux("top")}
         if self.convection is not None:
-            out["cfl"] = self.convection_cfl_per_second() * float(self.ctx.dt.value)
+            out["cfl"] = self._cfl_per_second * float(self.ctx.dt.value)
         return out
 
     def commit(self) -> None:
@@ -202,6 +206,7 @@ class Problem:
         self.u.x.array[:] += dt * self.v.x.array
         self.v_n.x.array[:] = self.v.x.array
         self._load_rate = self._pending_load_rate
+        self._cfl_per_second = self._measure_cfl_per_second()
 
     def load_state(self, other: "Problem") -> None:
         """Start at rest from `other`'s committed state (built on the same mesh object):
@@ -212,6 +217,7 @@ class Problem:
         self.u.x.array[:] = other.u.x.array
         self.v.x.array[:] = 0.0
         self.v_n.x.array[:] = 0.0
+        self._cfl_per_second = 0.0
         self.material.load_state(other.material)
         theirs = {b.name: b for b in other.boundaries}
         for boundary in self.boundaries:

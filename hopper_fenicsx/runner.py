@@ -74,11 +74,11 @@ def _preceding_scene(scene: Scene) -> Scene | None:
                          base_dir=scene.base_dir)
 
 
-def _run_preceding(scene: Scene, mesh_file: Path, comm, log) -> Problem:
-    """Run the preceding scene in memory; its problem's mesh and state seed this run."""
-    first = _preceding_scene(scene)
+def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log) -> Problem:
+    """Run the preceding scene `first` in memory; its problem's mesh and state seed the
+    run of scene `name`."""
     problem = Problem(first, comm, mesh_file=mesh_file)
-    log(f"{scene.name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
+    log(f"{name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
     try:
         record = simulate(problem, log=lambda *a, **k: None)
     except SolverError as err:
@@ -98,12 +98,12 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
     mesh_file = validate(scene, comm)
-    _preceding_scene(scene)  # a bad initial.from_scene fails before any output exists
+    preceding = _preceding_scene(scene)  # a bad one fails before any output exists
     staged = io.StagedDirectory(Path(directory), comm)
     out = staged.path
     try:
-        if scene.initial.from_scene:
-            first = _run_preceding(scene, mesh_file, comm, log)
+        if preceding is not None:
+            first = _run_preceding(preceding, scene.name, mesh_file, comm, log)
             problem = Problem(scene, comm, mesh_file=mesh_file,
                               mesh=(first.mesh, first.facet_tags))
             problem.load_state(first)

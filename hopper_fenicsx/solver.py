@@ -240,7 +240,7 @@ class TimeStepper:
         # Don't leave a sliver before the target: split the rest evenly.
         return (target - t) / math.ceil((target - t) / dt - 1e-9)
 
-    def accepted(self, iterations: int) -> None:
+    def accepted(self) -> None:
         self.good_steps += 1
         if self.dt < self.spec.dt and self.good_steps >= self.spec.grow_after:
             self.dt, self.good_steps = min(self.spec.dt, 2 * self.dt), 0
@@ -308,7 +308,7 @@ def simulate(problem, on_output=None, log=print) -> RunRecord:
                 continue
             problem.commit()
             step, t = step + 1, t + dt
-            stepper.accepted(result.iterations)
+            stepper.accepted()
             row.update(problem.step_quantities())
             log(f"step {step:4d}  t = {t:8.4f} s  dt = {dt:.3g}  iterations "
                 f"{result.iterations:3d}  residual {result.residual:.2e}")
