@@ -170,7 +170,7 @@ class ElasticMaterial(_StressHistory):
                                              self.lmbda, self.shear_modulus)
         return self.start + increment
 
-    def stress_jacobian(self, ctx, trial):
+    def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
         return None  # the stress is UFL in v: its derivative comes with the residual's
 
     def update(self):
@@ -197,6 +197,7 @@ class MohrCoulombMaterial(_StressHistory):
     """
 
     needs_return_map = True
+    TANGENT_FLOOR = 1e-3  # of the elastic stiffness, in the factorised matrix only
 
     def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None):
         from . import material as point_maths
@@ -206,6 +207,7 @@ class MohrCoulombMaterial(_StressHistory):
         self.point_material = point_maths.MohrCoulomb(E=spec.E, nu=spec.nu, phi=spec.phi,
                                                       psi=spec.psi, c=spec.c)
         self.D = point_maths.elastic_stiffness(spec.E, spec.nu)
+        self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
         degree = quadrature_degree(ctx.velocity_degree)
         self.trial = dolfinx.fem.Function(ctx.Q, name="stress")  # of the current iterate
         self.tangent = dolfinx.fem.Function(compat.quadrature_space(ctx.mesh, degree, 16))
@@ -218,9 +220,20 @@ class MohrCoulombMaterial(_StressHistory):
     def stress(self, ctx):
         return self.trial
 
-    def stress_jacobian(self, ctx, trial):
+    def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
+        """The stress block: the tangent at the iterate times the trial strain increment.
+
+        The matrix that LU factors (`preconditioner`) adds a small elastic floor: at the
+        apex (c = 0: the free surface, the outlet) the consistent tangent is zero, and a
+        quasi-static scene has no mass to keep the matrix invertible there. The exact
+        Jacobian's action, which Krylov iterations apply, goes without it.
+        """
         C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
-        d_stress = C * (ctx.dt * strain_vector(trial))
+        increment = ctx.dt * strain_vector(trial)
+        d_stress = C * increment
+        if preconditioner:
+            d_stress = d_stress + self.TANGENT_FLOOR * elastic_stress_increment(
+                increment, self.lmbda, self.shear_modulus)
         return ufl.inner(as_tensor2(d_stress), ufl.grad(ctx.w)) * ctx.dx
 
     def _trial_stress(self):
@@ -237,9 +250,7 @@ class MohrCoulombMaterial(_StressHistory):
         if self.tangent_kind == "elastic":
             C = np.broadcast_to(self.D, (trial.shape[0], 4, 4))
         else:
-            # At the apex (c = 0: the free surface, the outlet) the consistent tangent is
-            # zero; a small elastic floor keeps the frozen Jacobian invertible there.
-            C = self.maths.consistent_tangent(trial, self.point_material) + 1e-3 * self.D
+            C = self.maths.consistent_tangent(trial, self.point_material)
         self.values(self.tangent)[:] = C.reshape(-1, 16)
 
     def commit(self):

@@ -129,11 +129,21 @@ class Problem:
             self.terms.update(boundary.terms())
         residual = forms.residual(self.terms)
         self.residual_form = dolfinx.fem.form(residual)
-        jacobian = ufl.derivative(residual, self.v)
-        stress_jacobian = self.material.stress_jacobian(self.ctx, ufl.TrialFunction(V))
-        if stress_jacobian is not None:  # a returned stress is data to UFL: add its tangent
-            jacobian = jacobian + stress_jacobian
-        self.jacobian_form = dolfinx.fem.form(jacobian)
+        self.jacobian_form = dolfinx.fem.form(self._jacobian(residual, preconditioner=True))
+        self.exact_jacobian = self._jacobian(residual, preconditioner=False)
+
+    def _jacobian(self, residual, preconditioner: bool):
+        """The residual's derivative in v. A returned stress is data to UFL, so the
+        material adds its tangent's block; the factorised matrix's carries a floor."""
+        trial = ufl.TrialFunction(self.ctx.V)
+        jacobian = ufl.derivative(residual, self.v, trial)
+        stress_jacobian = self.material.stress_jacobian(self.ctx, trial, preconditioner)
+        return jacobian if stress_jacobian is None else jacobian + stress_jacobian
+
+    def jacobian_action_form(self, direction):
+        """The Jacobian at the current iterate applied to the Function `direction`, as a
+        linear form: the derivative of the residual in that direction."""
+        return dolfinx.fem.form(ufl.action(self.exact_jacobian, direction))
 
     # --- time ----------------------------------------------------------------------------
     def set_time(self, t: float, dt: float) -> None:

@@ -125,6 +125,7 @@ class TimeSpec:
 JACOBIAN_MODES = ("frozen", "newton", "refresh")
 LINE_SEARCHES = ("basic", "bt", "l2", "cp")
 TANGENTS = ("consistent", "elastic")  # the Jacobian's stress block
+LINEAR_SOLVERS = ("direct", "krylov")
 
 
 @dataclass(frozen=True)
@@ -134,6 +135,11 @@ class SolverSpec:
     # "refresh": kept across steps, reassembled when an iteration contracts by less than
     # refresh_ratio
     jacobian: str = "frozen"
+    # How an iteration solves for its correction. "direct": with the LU of the assembled
+    # Jacobian alone (with jacobian = "frozen", the paper's chord iteration). "krylov":
+    # GMRES on the current iterate's exact Jacobian (applied matrix-free), preconditioned
+    # by that same LU: still one assembly and one factorisation per frozen step.
+    linear: str = "direct"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     line_search: str = "basic"  # PETSc SNES line search: basic (none), bt, l2, cp
     refresh_ratio: float = 0.5
@@ -148,6 +154,8 @@ class SolverSpec:
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
         _require(self.jacobian in JACOBIAN_MODES, "solver.jacobian",
                  f"'{self.jacobian}' is not one of {', '.join(JACOBIAN_MODES)}")
+        _require(self.linear in LINEAR_SOLVERS, "solver.linear",
+                 f"'{self.linear}' is not one of {', '.join(LINEAR_SOLVERS)}")
         _require(self.tangent in TANGENTS, "solver.tangent",
                  f"'{self.tangent}' is not one of {', '.join(TANGENTS)}")
         _require(self.line_search in LINE_SEARCHES, "solver.line_search",

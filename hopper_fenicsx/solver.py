@@ -1,9 +1,12 @@
 """PETSc SNES for one backward-Euler step, step control, and the time loop that drives them.
 
-`solver.jacobian` picks how often the Jacobian is assembled: "frozen" is the paper's
-quasi-Newton iteration (eq. 28: once per step, at the step's first iterate, so LU factors
-once and every further iteration is a back-solve), "newton" every iteration, "refresh" when
-convergence slows. Any SNES type or line search is a PETSc option away (`--petsc`).
+`solver.jacobian` picks how often the Jacobian matrix is assembled (and LU-factored):
+"frozen" is the paper's quasi-Newton iteration (eq. 28: once per step, at the step's first
+iterate), "newton" every iteration, "refresh" when convergence slows. `solver.linear` picks
+what an iteration solves with that factorisation: "direct" applies it alone (with "frozen",
+the chord iteration of eq. 28: every further iteration is one back-solve); "krylov" runs
+GMRES on the current iterate's exact Jacobian, applied matrix-free, preconditioned by it.
+Any SNES type or line search is a PETSc option away (`--petsc`).
 """
 from __future__ import annotations
 
@@ -80,6 +83,34 @@ class _FactorisationCounter:
         return self._total() - self._base
 
 
+class JacobianAction:
+    """The current iterate's Jacobian as a matrix-free PETSc operator (a python Mat context).
+
+    y = J x is assembled from the linearised form's action, at a vector assembly's cost and
+    without a matrix: the Krylov iterations of `solver.linear = "krylov"` apply the exact
+    Jacobian while the preconditioner keeps the step's frozen factorisation. Dirichlet dofs
+    act as identity rows and columns, as in the assembled matrix.
+    """
+
+    def __init__(self, problem):
+        self.direction = dolfinx.fem.Function(problem.ctx.V)
+        self.form = problem.jacobian_action_form(self.direction)
+        owned = [bc.dof_indices() for bc in problem.bcs]
+        self.fixed = np.unique(np.concatenate(
+            [dofs[:first_ghost] for dofs, first_ghost in owned] or [np.zeros(0, np.int32)]))
+
+    def mult(self, mat, x, y):
+        direction = compat.petsc_vec(self.direction)
+        x.copy(direction)
+        direction.array_w[self.fixed] = 0.0
+        self.direction.x.scatter_forward()
+        with y.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(y, self.form)
+        y.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        y.array_w[self.fixed] = x.array_r[self.fixed]
+
+
 class StepSolver:
     """SNES on the problem's residual; every PETSc object has the `hopper_` prefix.
 
@@ -89,7 +120,9 @@ class StepSolver:
     - "newton": reassembled every iteration;
     - "refresh": kept across steps and reassembled only when an iteration contracts the
       residual by less than `solver.refresh_ratio` (modified Newton).
-    SNES itself is set to ask every iteration (its lag options would not reset per step on
+    With `solver.linear = "krylov"` that matrix preconditions GMRES on `JacobianAction`,
+    whose tangent follows every iterate: the iteration converges like Newton's while the
+    matrix, and so the factorisation, stays frozen. SNES itself is set to ask every iteration (its lag options would not reset per step on
     every PETSc the project supports); the callback decides.
     """
 
@@ -110,6 +143,12 @@ class StepSolver:
             "snes_divergence_tolerance": spec.divergence_factor,
             "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
         }
+        if spec.linear == "krylov":
+            # Inexact Newton: a Krylov solve that stops short still gives a descent
+            # direction, so SNES carries on rather than counting it as a failure.
+            defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right",
+                             "ksp_rtol": 1e-2, "ksp_max_it": 100, "ksp_gmres_restart": 100,
+                             "snes_max_linear_solve_fail": spec.max_iterations + 1})
         try:
             user = parse_petsc_options(spec.petsc)
         except ValueError as err:
@@ -119,13 +158,18 @@ class StepSolver:
             options[OPTIONS_PREFIX + key] = "" if value is None else value
 
         self.A = dolfinx.fem.petsc.create_matrix(problem.jacobian_form)
+        self.A.setOptionsPrefix(OPTIONS_PREFIX + "jacobian_")
+        self.operator = self.A  # what the Krylov method applies; A preconditions it
+        if spec.linear == "krylov":
+            self.operator = PETSc.Mat().createPython(self.A.getSizes(), JacobianAction(problem),
+                                                     comm=comm)
+            self.operator.setUp()
         self.b = dolfinx.fem.petsc.create_vector(problem.residual_form)
         self.x = dolfinx.fem.petsc.create_vector(problem.residual_form)
         self.snes = PETSc.SNES().create(comm)
         self.snes.setOptionsPrefix(OPTIONS_PREFIX)
         self.snes.setFunction(self._residual, self.b)
-        self.snes.setJacobian(self._jacobian, self.A)
-        self.A.setOptionsPrefix(OPTIONS_PREFIX + "jacobian_")
+        self.snes.setJacobian(self._jacobian, self.operator, self.A)
         self.snes.setFromOptions()
         self.snes.getKSP().setFromOptions()
         self.snes.setMonitor(self._record_norm)
@@ -164,16 +208,26 @@ class StepSolver:
         return len(norms) >= 2 and norms[-1] > self.spec.refresh_ratio * norms[-2]
 
     def _jacobian(self, snes, x, A, P):
-        if not self._wants_jacobian():
+        """P: the assembled Jacobian (factorised). A: the operator, P itself, or the exact
+        action (`linear = "krylov"`) or PETSc's finite differences (`-snes_mf_operator`),
+        both of which follow the current iterate x."""
+        matrix_free = A.handle != P.handle
+        if matrix_free:
+            A.assemble()  # sets the base point of -snes_mf_operator; a no-op for ours
+        assemble = self._wants_jacobian()
+        if not (assemble or matrix_free):
             return
-        self._have_jacobian = True
         start = timer.perf_counter()
         self._set_iterate(x)
         with np.errstate(all="ignore"):
-            self.problem.before_jacobian()
-        A.zeroEntries()
-        dolfinx.fem.petsc.assemble_matrix(A, self.problem.jacobian_form, self.problem.bcs)
-        A.assemble()
+            self.problem.before_jacobian()  # the tangent at x, which the action reads
+        if not assemble:
+            self.assembly_seconds += timer.perf_counter() - start
+            return
+        self._have_jacobian = True
+        P.zeroEntries()
+        dolfinx.fem.petsc.assemble_matrix(P, self.problem.jacobian_form, self.problem.bcs)
+        P.assemble()
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start
 
@@ -194,6 +248,8 @@ class StepSolver:
         residual = self.snes.getFunctionNorm()
         finite = math.isfinite(residual) and np.isfinite(self.x.norm())
         ksp_reason = self.snes.getKSP().getConvergedReason()
+        if ksp_reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and self.spec.linear == "krylov":
+            ksp_reason = 0  # an inexact Newton step; SNES's own test decides
         converged = reason > 0 and finite and ksp_reason >= 0
         self._set_iterate(self.x)
         name = _REASONS.get(reason, str(reason))
@@ -212,6 +268,8 @@ class StepSolver:
                           return_map_seconds=return_map)
 
     def destroy(self):
+        if self.operator is not self.A:
+            self.operator.destroy()
         for obj in (self.snes, self.A, self.b, self.x):
             obj.destroy()
 

@@ -2,10 +2,12 @@
 collective and their assertions hold on every rank."""
 import gc
 import os
+import shutil
 import sys
 import tempfile
 from pathlib import Path
 
+import numpy as np
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -21,9 +23,22 @@ def comm():
 
 @pytest.fixture(scope="module")
 def shared_dir(comm):
-    """A folder all ranks agree on (rank 0 makes it)."""
-    path = tempfile.mkdtemp(prefix="hopper-test-") if comm.rank == 0 else None
-    return Path(comm.bcast(path, root=0))
+    """A folder all ranks agree on (rank 0 makes it, and removes it after the module)."""
+    path = Path(comm.bcast(tempfile.mkdtemp(prefix="hopper-test-") if comm.rank == 0 else None,
+                           root=0))
+    yield path
+    comm.Barrier()
+    if comm.rank == 0:
+        shutil.rmtree(path, ignore_errors=True)
+
+
+def station_pressures(rows, wall: str, t: float):
+    """(positions, p_n) of one wall at time t, sorted by position. Positions are rounded:
+    nodes at equal arc length have no order, and a coordinate that should be 0 can come out
+    as +-1e-18 depending on the run."""
+    table = sorted((round(r["x"], 9) + 0.0, round(r["y"], 9) + 0.0, r["p_n"]) for r in rows
+                   if r["wall"] == wall and abs(r["time"] - t) < 1e-9)
+    return [p[:2] for p in table], np.array([p[2] for p in table])
 
 
 @pytest.fixture(autouse=True)

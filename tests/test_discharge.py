@@ -9,6 +9,7 @@ import json
 import numpy as np
 import pytest
 
+from conftest import station_pressures
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.io import HISTORY_COLUMNS, read_csv
 
@@ -57,15 +58,37 @@ def test_output_contract(discharged):
     assert sorted({r["time"] for r in rows}) == pytest.approx([0.0, 0.1, 0.2, 0.3])
 
 
-def test_newton_bookkeeping(discharged):
-    """Full Newton (the scene's mode) assembles and factors once per iteration."""
-    *_, history = discharged
-    good = [h for h in history if h["converged"] == 1]
-    assert len(good) == 75
-    for h in good:
-        assert h["jacobian_assemblies"] == h["iterations"] > 0
-        assert h["factorisations"] == h["jacobian_assemblies"]
-        assert h["linear_iterations"] == h["iterations"]  # preonly LU: one apiece
+def test_frozen_jacobian_bookkeeping(discharged):
+    """The scene's quasi-Newton mode: one Jacobian assembly and one PETSc-counted
+    factorisation per attempted step (steps plus retries), however many iterations."""
+    _, result, _, history = discharged
+    summary = result.summary
+    assert summary["jacobian_mode"] == "frozen"
+    assert len([h for h in history if h["converged"] == 1]) == summary["steps"] == 75
+    for h in history:
+        assert h["jacobian_assemblies"] == h["factorisations"] == 1
+        assert h["linear_iterations"] >= h["iterations"] > 0  # GMRES on the exact action
+    assert summary["jacobian_assemblies"] == summary["factorisations"] \
+        == summary["steps"] + summary["retries"]
+    assert summary["mean_iterations_per_step"] == pytest.approx(
+        sum(h["iterations"] for h in history if h["converged"] == 1) / summary["steps"])
+
+
+def test_full_newton_reaches_the_same_wall_pressures(discharged, shared_dir, comm):
+    """Same scene, same steps, Jacobian reassembled every iteration: the wall pressures
+    agree to the nonlinear tolerance (both stop at a residual of 1e-11 of the weight)."""
+    _, _, rows, history = discharged
+    newton = load_scene("discharge", SHORT + ["time.t_end=0.1", "output.times=[]",
+                                              "solver.jacobian=newton", "solver.linear=direct"])
+    result = run_scene(newton, shared_dir / "discharge_newton", comm, quiet=True)
+    newton_history = read_csv(result.directory / "history.csv")
+    assert [h["dt"] for h in newton_history] == [h["dt"] for h in history][:25]
+    assert all(h["jacobian_assemblies"] == h["iterations"] for h in newton_history)
+    newton_rows = read_csv(result.directory / "wall_pressure.csv")
+    for wall in ("bin_wall", "hopper_wall"):
+        (xa, pa), (xb, pb) = (station_pressures(t, wall, 0.1) for t in (rows, newton_rows))
+        assert xa == xb
+        assert np.abs(pa - pb).max() < 1e-6 * np.abs(pb).max()
 
 
 def test_outlet_pressure_falls_after_the_gate_opens(discharged):

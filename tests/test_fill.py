@@ -5,6 +5,7 @@ import numpy as np
 import pytest
 import ufl
 
+from conftest import station_pressures
 from hopper_fenicsx import compat, load_scene, run_scene
 from hopper_fenicsx.io import read_csv
 from hopper_fenicsx.references import janssen_pressure
@@ -88,12 +89,8 @@ def test_full_newton_reaches_the_same_wall_pressures(filled, shared_dir, comm):
     assert newton.summary["jacobian_assemblies"] == newton.summary["iterations"]
     others = read_csv(newton.directory / "wall_pressure.csv")
     for wall in ("bin_wall", "hopper_wall"):
-        # Match stations by position: nodes at equal arc length may be listed in any order.
-        a, b = (sorted((round(r["x"], 9), round(r["y"], 9), r["p_n"]) for r in table
-                       if r["wall"] == wall and abs(r["time"] - FILL_END) < 1e-9)
-                for table in (rows, others))
-        assert [p[:2] for p in a] == [p[:2] for p in b]
-        pa, pb = np.array([p[2] for p in a]), np.array([p[2] for p in b])
+        (xa, pa), (xb, pb) = (station_pressures(t, wall, FILL_END) for t in (rows, others))
+        assert xa == xb
         assert np.max(np.abs(pa - pb)) < 1e-7 * np.max(np.abs(pa))
 
 
