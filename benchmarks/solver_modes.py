@@ -73,7 +73,7 @@ def main(argv=None) -> int:
         else:
             scale = max(abs(p) for p in reference.values())
             difference = max(abs(pressures[k] - reference[k]) for k in reference) / scale
-        linear = sum(h["linear_iterations"] for h in history)
+        linear = int(sum(h["linear_iterations"] for h in history))
         same_steps = "" if dts == reference_dts else " (other step sizes)"
         rows.append((mode, f"{s['steps']:5d} | {s['retries']:3d} | {s['iterations']:6d} | "
                            f"{s['mean_iterations_per_step']:6.2f} | {linear:7d} | "

@@ -4,7 +4,9 @@ discharge-rate history, with the closed-form references of DESIGN.md section 7.
     plot_discharge_figures(directory, wall_rows, history_rows, scene) -> [paths]
 
 `wall_rows` are the wall stations of `wall_pressure.csv` (time, wall, x, y, s, p_n, ...;
-p_n in Pa, compressive positive); `history_rows` the rows of `history.csv`.
+p_n in Pa, compressive positive); `history_rows` the rows of `history.csv`. The curves are
+the facet means `p_n_facet` (each wall facet's normal force over its length): the nodal
+values of a P2 wall alternate between vertices and mid-sides by a mode with no resultant.
 """
 from __future__ import annotations
 
@@ -38,8 +40,9 @@ def select_times(times, limit: int = MAX_CURVES) -> list[float]:
     return [times[i] for i in picks]
 
 
-def wall_profile(rows: list[dict], wall: str, time: float) -> tuple[np.ndarray, np.ndarray, bool]:
-    """(y, p_n) of `wall` at `time`, sorted by y.
+def wall_profile(rows: list[dict], wall: str, time: float,
+                 column: str = "p_n_facet") -> tuple[np.ndarray, np.ndarray, bool]:
+    """(y, pressure) of `wall` at `time`, sorted by y: `column` (p_n if it is absent).
 
     Where both sides of a full model (x < 0 and x > 0) have a station at the same height
     (y rounded to Y_DECIMALS), p_n is the mean of the two sides; otherwise the stations are
@@ -49,7 +52,7 @@ def wall_profile(rows: list[dict], wall: str, time: float) -> tuple[np.ndarray, 
     for r in rows:
         if r["wall"] != wall or _float(r["time"]) != time:
             continue
-        y, x, p = _float(r["y"]), _float(r["x"]), _float(r["p_n"])
+        y, x, p = _float(r["y"]), _float(r["x"]), _float(r.get(column, r["p_n"]))
         side = "left" if x < 0 else "right"
         groups.setdefault(round(y, Y_DECIMALS), {"left": [], "right": []})[side].append(p)
     ys, ps, averaged = [], [], False
@@ -221,8 +224,9 @@ def _pressure_figure(path: Path, rows: list[dict], wall: str, times: list[float]
     handles, labels = ax.get_legend_handles_labels()
     side.legend(handles, labels, loc="upper left", bbox_to_anchor=(0.0, 1.0), fontsize=8,
                 frameon=True, title="time / reference", title_fontsize=8, borderaxespad=0.0)
-    lines = ["Curves: mean of the left and right walls at equal height." if averaged
-             else "Curves: the wall stations as computed."]
+    lines = ["Curves: facet means (each wall facet's normal force over",
+             "  its length), " + ("the mean of the left and right walls." if averaged
+                                  else "at the wall stations.")]
     lines += [""] + notes
     for value, y_at, t in clipped:
         lines += ["", "Triangles on the axis edge: stations off scale;",

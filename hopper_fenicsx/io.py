@@ -17,7 +17,8 @@ import numpy as np
 from . import compat, forms
 from .references import janssen_pressure
 
-WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip"]
+WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip",
+                "p_n_facet", "tau_facet"]
 # One row per attempted step: a retried step appears with converged = 0 and its reason.
 HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
                    "jacobian_assemblies", "factorisations", "linear_iterations", "seconds",
@@ -129,13 +130,49 @@ class WallStations:
             if self.comm.rank != 0:
                 continue
             table = np.vstack(gathered)
-            s = _station_arc_length(table[:, :2], self.segments[wall.name])
+            segments = self.segments[wall.name]
+            s = _station_arc_length(table[:, :2], segments)
+            facet = _facet_means(table[:, :2], table[:, 2:4], segments)
             order = np.lexsort((table[:, 0], s))
             for i in order:
                 x, y, p_n, tau, v_n, v_t, slip = table[i]
                 out.append({"time": t, "wall": wall.name, "x": x, "y": y, "s": s[i],
-                            "p_n": p_n, "tau": tau, "v_n": v_n, "v_t": v_t, "slip": int(slip)})
+                            "p_n": p_n, "tau": tau, "v_n": v_n, "v_t": v_t, "slip": int(slip),
+                            "p_n_facet": facet[i, 0], "tau_facet": facet[i, 1]})
         return out
+
+
+def _facet_means(points: np.ndarray, values: np.ndarray, segments: np.ndarray) -> np.ndarray:
+    """Per station, the mean of `values` (columns) over the wall facets it lies on.
+
+    A facet's mean uses the wall integrals' own Gauss-Lobatto rule (Simpson on a P2 facet,
+    whose mid-side node is a station; the trapezoid on a P1 facet), so it is the facet's
+    force divided by its length. A vertex takes the length-weighted mean of its facets.
+    Nodal values of a P2 wall carry a mode between vertices and mid-sides that has no
+    resultant; the facet means do not.
+    """
+    scale = np.ptp(points, axis=0).max() if len(points) else 1.0
+
+    def station(p):
+        distance = np.linalg.norm(points - p, axis=1)
+        i = int(np.argmin(distance))
+        return i if distance[i] < 1e-8 * scale else None
+
+    total = np.zeros_like(values)
+    length = np.zeros(len(points))
+    for segment in segments:
+        a, b = segment[0:2], segment[2:4]
+        ends, mid = (station(a), station(b)), station(0.5 * (a + b))
+        if mid is None:
+            members, mean = ends, 0.5 * (values[ends[0]] + values[ends[1]])
+        else:
+            members = (*ends, mid)
+            mean = (values[ends[0]] + 4 * values[mid] + values[ends[1]]) / 6
+        facet_length = float(np.linalg.norm(b - a))
+        for i in members:
+            total[i] += facet_length * mean
+            length[i] += facet_length
+    return total / np.maximum(length, 1e-300)[:, None]
 
 
 def _arc_lengths(segments: np.ndarray) -> np.ndarray:
@@ -237,9 +274,9 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
             y = np.array([r["y"] for r in sel])
             shade = 0.35 + 0.65 * (k + 1) / len(times)
             label = f"t = {t:g} s" if len(times) > 1 else ""
-            ax.plot(np.array([r["p_n"] for r in sel]) / 1e3, y, ".", ms=3,
+            ax.plot(np.array([r["p_n_facet"] for r in sel]) / 1e3, y, ".", ms=3,
                     color=(0.1, 0.3, shade), label=f"$p_n$ {label}")
-            ax.plot(np.array([r["tau"] for r in sel]) / 1e3, y, "x", ms=3,
+            ax.plot(np.array([r["tau_facet"] for r in sel]) / 1e3, y, "x", ms=3,
                     color=(shade, 0.4, 0.1), label=fr"$\tau$ {label}")
         spec = scene.boundaries.get(wall)
         if wall == "bin_wall" and getattr(spec, "mu_w", 0) > 0 and not scene.mesh.file:
@@ -251,13 +288,13 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
             ax.plot(p / 1e3, y, "k-", lw=1.2, label=f"Janssen, K = {K:.3f}")
             ax.plot(spec.mu_w * p / 1e3, y, "k--", lw=1.0, label=r"Janssen $\mu_w p$")
         ax.set_title(wall.replace("_", " "))
-        ax.set_xlabel("wall traction (kPa)")
+        ax.set_xlabel("wall traction, facet means (kPa)")
         ax.set_ylabel("height y (m)")
         ax.grid(alpha=0.3)
         ax.legend(fontsize=7, loc="best")
         # The re-entrant bin-hopper corner carries a stress singularity: scale the axis to
         # the wall's bulk and note the clipped peak instead of letting it flatten the curve.
-        values = np.array([r["p_n"] for r in rows if r["wall"] == wall])
+        values = np.array([r["p_n_facet"] for r in rows if r["wall"] == wall])
         high = max(np.percentile(values, 95), 1e-9)
         if values.max() > 1.5 * high:
             ax.set_xlim(-0.05 * high / 1e3, 1.5 * high / 1e3)

@@ -138,8 +138,9 @@ class SolverSpec:
     # How an iteration solves for its correction. "direct": with the LU of the assembled
     # Jacobian alone (with jacobian = "frozen", the paper's chord iteration). "krylov":
     # GMRES on the current iterate's exact Jacobian (applied matrix-free), preconditioned
-    # by that same LU: still one assembly and one factorisation per frozen step.
-    linear: str = "direct"
+    # by that same LU: still one assembly and one factorisation per frozen step. With
+    # jacobian = "newton" the solve is direct either way.
+    linear: str = "krylov"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     line_search: str = "basic"  # PETSc SNES line search: basic (none), bt, l2, cp
     refresh_ratio: float = 0.5

@@ -143,7 +143,10 @@ class StepSolver:
             "snes_divergence_tolerance": spec.divergence_factor,
             "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
         }
-        if spec.linear == "krylov":
+        # With a Jacobian reassembled every iteration the factorisation is the current
+        # Jacobian (up to the tangent floor): a Krylov method on top has nothing to add.
+        self.krylov = spec.linear == "krylov" and spec.jacobian != "newton"
+        if self.krylov:
             # Inexact Newton: a Krylov solve that stops short still gives a descent
             # direction, so SNES carries on rather than counting it as a failure.
             defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right",
@@ -160,7 +163,7 @@ class StepSolver:
         self.A = dolfinx.fem.petsc.create_matrix(problem.jacobian_form)
         self.A.setOptionsPrefix(OPTIONS_PREFIX + "jacobian_")
         self.operator = self.A  # what the Krylov method applies; A preconditions it
-        if spec.linear == "krylov":
+        if self.krylov:
             self.operator = PETSc.Mat().createPython(self.A.getSizes(), JacobianAction(problem),
                                                      comm=comm)
             self.operator.setUp()
@@ -248,7 +251,7 @@ class StepSolver:
         residual = self.snes.getFunctionNorm()
         finite = math.isfinite(residual) and np.isfinite(self.x.norm())
         ksp_reason = self.snes.getKSP().getConvergedReason()
-        if ksp_reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and self.spec.linear == "krylov":
+        if ksp_reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and self.krylov:
             ksp_reason = 0  # an inexact Newton step; SNES's own test decides
         converged = reason > 0 and finite and ksp_reason >= 0
         self._set_iterate(self.x)

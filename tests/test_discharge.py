@@ -30,7 +30,7 @@ def discharged(shared_dir, comm):
 def hopper_profile(rows, t):
     sel = [r for r in rows if r["wall"] == "hopper_wall" and abs(r["time"] - t) < 1e-9]
     y = np.array([r["y"] for r in sel])
-    return y, np.array([r["p_n"] for r in sel])
+    return y, np.array([r["p_n_facet"] for r in sel])
 
 
 def settled(history):

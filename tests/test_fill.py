@@ -84,7 +84,8 @@ def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
 def test_full_newton_reaches_the_same_wall_pressures(filled, shared_dir, comm):
     _, result, rows = filled
     scene = load_scene("fill", [f"time.t_end={FILL_END}", "output.times=[]",
-                                "solver.jacobian=newton", "solver.line_search=bt"])
+                                "solver.jacobian=newton", "solver.linear=direct",
+                                "solver.line_search=bt"])
     newton = run_scene(scene, shared_dir / "fill-newton", comm, quiet=True)
     assert newton.summary["jacobian_assemblies"] == newton.summary["iterations"]
     others = read_csv(newton.directory / "wall_pressure.csv")

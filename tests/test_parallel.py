@@ -28,7 +28,7 @@ def test_two_ranks_match_serial(tmp_path, run_cli):
 
 
 def test_discharge_two_ranks_match_serial(tmp_path, run_cli):
-    """Ten discharge steps after the gate opens: Newton with line search, the return maps,
+    """Ten discharge steps after the gate opens: the frozen-Jacobian GMRES, the return maps,
     the stress convection across the process boundary, all to solver tolerance."""
     pressures = {}
     for ranks in (0, 2):
