@@ -140,7 +140,7 @@ class SolverSpec:
     # GMRES on the current iterate's exact Jacobian (applied matrix-free), preconditioned
     # by that same LU: still one assembly and one factorisation per frozen step. With
     # jacobian = "newton" the solve is direct either way.
-    linear: str = "krylov"
+    linear: str = "direct"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     line_search: str = "basic"  # PETSc SNES line search: basic (none), bt, l2, cp
     refresh_ratio: float = 0.5
