@@ -122,7 +122,8 @@ class StepSolver:
       residual by less than `solver.refresh_ratio` (modified Newton).
     With `solver.linear = "krylov"` that matrix preconditions GMRES on `JacobianAction`,
     whose tangent follows every iterate: the iteration converges like Newton's while the
-    matrix, and so the factorisation, stays frozen. SNES itself is set to ask every iteration (its lag options would not reset per step on
+    matrix, and so the factorisation, stays frozen.
+    SNES itself is set to ask every iteration (its lag options would not reset per step on
     every PETSc the project supports); the callback decides.
     """
 
@@ -214,11 +215,10 @@ class StepSolver:
         """P: the assembled Jacobian (factorised). A: the operator, P itself, or the exact
         action (`linear = "krylov"`) or PETSc's finite differences (`-snes_mf_operator`),
         both of which follow the current iterate x."""
-        matrix_free = A.handle != P.handle
-        if matrix_free:
+        if A.handle != P.handle:
             A.assemble()  # sets the base point of -snes_mf_operator; a no-op for ours
         assemble = self._wants_jacobian()
-        if not (assemble or matrix_free):
+        if not (assemble or self.krylov):  # only the exact action reads a fresh tangent
             return
         start = timer.perf_counter()
         self._set_iterate(x)
