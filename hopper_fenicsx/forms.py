@@ -197,7 +197,14 @@ class MohrCoulombMaterial(_StressHistory):
     """
 
     needs_return_map = True
-    TANGENT_FLOOR = 1e-3  # of the elastic stiffness, in the factorised matrix only
+    # At the apex of a cohesionless cone (c = 0: the free surface, the outlet, any point
+    # pulled into tension) the return map sends a whole cone of trial states to the zero
+    # stress, so its derivative there is exactly zero, and a quasi-static scene has no mass
+    # to keep the matrix invertible. The assembled matrix adds this fraction of the elastic
+    # stiffness at those points only; everywhere else it is the exact tangent, so full
+    # Newton converges quadratically once the active set (elastic / plane / edge / apex,
+    # stick / slip) has settled. The matrix-free exact action goes without it.
+    TANGENT_FLOOR = 1e-3
 
     def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None):
         from . import material as point_maths
@@ -212,6 +219,7 @@ class MohrCoulombMaterial(_StressHistory):
         self.trial = dolfinx.fem.Function(ctx.Q, name="stress")  # of the current iterate
         self.tangent = dolfinx.fem.Function(compat.quadrature_space(ctx.mesh, degree, 16))
         scalar = compat.quadrature_space(ctx.mesh, degree, 1)
+        self.apex = dolfinx.fem.Function(scalar, name="apex")  # 1 where the tangent is 0
         self.plastic_strain = dolfinx.fem.Function(scalar, name="equivalent_plastic_strain")
         self.yielded = dolfinx.fem.Function(scalar, name="yielded")
         self._strain = dolfinx.fem.Expression(ctx.dt * strain_vector(ctx.v), self.points)
@@ -223,16 +231,14 @@ class MohrCoulombMaterial(_StressHistory):
     def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
         """The stress block: the tangent at the iterate times the trial strain increment.
 
-        The matrix that LU factors (`preconditioner`) adds a small elastic floor: at the
-        apex (c = 0: the free surface, the outlet) the consistent tangent is zero, and a
-        quasi-static scene has no mass to keep the matrix invertible there. The exact
-        Jacobian's action, which Krylov iterations apply, goes without it.
+        The assembled matrix (`preconditioner`) adds the elastic floor at the apex points
+        (see TANGENT_FLOOR); the exact Jacobian's action goes without it.
         """
         C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
         increment = ctx.dt * strain_vector(trial)
         d_stress = C * increment
         if preconditioner:
-            d_stress = d_stress + self.TANGENT_FLOOR * elastic_stress_increment(
+            d_stress = d_stress + self.TANGENT_FLOOR * self.apex * elastic_stress_increment(
                 increment, self.lmbda, self.shear_modulus)
         return ufl.inner(as_tensor2(d_stress), ufl.grad(ctx.w)) * ctx.dx
 
@@ -249,8 +255,11 @@ class MohrCoulombMaterial(_StressHistory):
         trial = self._trial_stress()
         if self.tangent_kind == "elastic":
             C = np.broadcast_to(self.D, (trial.shape[0], 4, 4))
+            self.apex.x.array[:] = 0.0
         else:
             C = self.maths.consistent_tangent(trial, self.point_material)
+            region = self.maths.return_map(trial, self.point_material).region
+            self.apex.x.array[:] = (region == self.maths.APEX).astype(float)
         self.values(self.tangent)[:] = C.reshape(-1, 16)
 
     def commit(self):
