@@ -5,7 +5,8 @@
 
 Each mode runs the same scene over the same window; the table gives the steps, retries,
 nonlinear and linear (Krylov) iterations, Jacobian assemblies, PETSc-counted
-factorisations, the time in the time loop, and the largest wall-pressure difference from
+factorisations, the share of steps whose last iteration contracted the residual 100-fold,
+the run time, and the largest wall-pressure difference from
 the Newton run at the window's end, relative to the largest wall pressure. A mode whose
 steps did not follow Newton's step sizes (retries) differs by time-discretisation error,
 not by solver tolerance; the table says so.
@@ -78,14 +79,15 @@ def main(argv=None) -> int:
         rows.append((mode, f"{s['steps']:5d} | {s['retries']:3d} | {s['iterations']:6d} | "
                            f"{s['mean_iterations_per_step']:6.2f} | {linear:7d} | "
                            f"{s['jacobian_assemblies']:6d} | {s['factorisations']:6d} | "
+                           f"{s['fast_final_contraction_fraction']:.2f} | "
                            f"{s['runtime_s']:7.1f} | {difference:.1e}{same_steps}"))
         dofs = s["dofs"]
     if comm.rank == 0:
         print(f"{args.scene}, t_end = {args.t_end} s, {dofs} dofs, {comm.size} rank(s), "
               f"{' '.join(args.set) or 'defaults'}")
         print("| mode | steps | retries | iterations | per step | linear | assemblies | "
-              "factorisations | time (s) | max dp/p vs newton |")
-        print("|---|---|---|---|---|---|---|---|---|---|")
+              "factorisations | last contraction < 0.01 | time (s) | max dp/p vs newton |")
+        print("|---|---|---|---|---|---|---|---|---|---|---|")
         for mode, text in rows:
             print(f"| {mode} | {text} |")
     return 0

@@ -3,10 +3,13 @@
 Wall treatment (`slip`, `symmetry`, `friction`): penalty on the accumulated normal
 displacement and an elastic-stick / Coulomb-slip return on the tangential traction.
 
-- Normal: the wall pressure is `p_n = k (u + dt v).n`, with u the accumulated displacement and
-  k = penalty * E / h. Because it acts on the displacement and not on the velocity, a fill at
-  rest keeps its wall pressure; the constraint error is `u.n = p_n / k` (about 1e-7 m for the
-  default fill), and `v.n` vanishes at rest.
+- Normal: the wall pressure is `p_n = k (g + dt v.n)`, with g the accumulated normal
+  displacement of the wall nodes (a nodal history of each wall, advanced by dt v.n at every
+  commit) and k = penalty * E / h. Because it acts on the displacement and not on the
+  velocity, a fill at rest keeps its wall pressure; the constraint error is `g = p_n / k`
+  (about 1e-7 m for the default fill), and `v.n` vanishes at rest. Only the normal part is
+  stored: a body that slides along a wall accumulates metres of tangential displacement,
+  and `k u.n` of that would lose the pressure to rounding (k |u| eps ~ 1e-6 N at k = 1e11).
 - Tangential: the committed friction traction `lambda` (a nodal history on the wall) is the
   stick predictor; over the step the trial traction is `P lambda - k dt P v` (P the tangential
   projector) and the returned traction is its Coulomb projection onto `|t_t| <= mu_w max(p_n, 0)`.
@@ -25,6 +28,7 @@ import ufl
 from petsc4py import PETSc
 
 from . import scene as scene_mod
+from .expressions import constant_or_parse
 from .forms import FormContext
 
 
@@ -69,6 +73,11 @@ class Boundary:
         """The traction (UFL vector) this boundary exerts on the material, if it has one."""
         return None
 
+    def owned_nodes(self) -> np.ndarray:
+        """Block (node) indices of V on this boundary that this rank owns."""
+        dofs = _boundary_dofs(self.ctx, self.name)
+        return dofs[dofs < self.ctx.V.dofmap.index_map.size_local]
+
 
 class RigidBoundary(Boundary):
     def __init__(self, name, spec, ctx):
@@ -83,43 +92,43 @@ class RigidBoundary(Boundary):
 
 
 class VelocityBoundary(RigidBoundary):
-    """Prescribed velocity; each component a number or an expression in t, x, y."""
+    """Prescribed velocity; each component a number or an expression in t, x, y (parsed by
+    the whitelist of `expressions.py`: a scene is data, never code)."""
 
     def __init__(self, name, spec, ctx):
         super().__init__(name, spec, ctx)
-        self._components = [self._compile(c, i) for i, c in enumerate(spec.value)]
-
-    def _compile(self, component, index):
-        if not isinstance(component, str):
-            return lambda t, x, y, c=float(component): np.full_like(x, c)
-        namespace = {k: getattr(np, k) for k in ("sin", "cos", "exp", "sqrt", "pi", "tanh",
-                                                 "minimum", "maximum", "abs")}
-        try:
-            code = compile(component, f"boundaries.{self.name}.value", "eval")
-        except SyntaxError as err:
-            raise scene_mod.SceneError(f"boundaries.{self.name}.value",
-                                       f"component {index}: {err.msg}") from None
-        return lambda t, x, y: np.broadcast_to(
-            eval(code, namespace, {"t": t, "x": x, "y": y}), x.shape).astype(float)
+        self._components = [constant_or_parse(c, ("t", "x", "y"), f"boundaries.{name}.value")
+                            for c in spec.value]
 
     def update(self, t):
-        self.value.interpolate(lambda X: np.vstack([f(t, X[0], X[1])
-                                                    for f in self._components]))
+        def values(X):
+            return np.vstack([np.broadcast_to(c.numpy(t=t, x=X[0], y=X[1]), X[0].shape)
+                              for c in self._components])
+        self.value.interpolate(values)
 
 
 class TractionBoundary(Boundary):
+    """t = -p n + vector; the pressure and each component a number or an expression in
+    t, x, y, so that a load can be ramped (t is the end of the current step)."""
+
     def __init__(self, name, spec, ctx):
         super().__init__(name, spec, ctx)
-        self._vector = ufl.as_vector([float(c) for c in spec.vector])
+        where = f"boundaries.{name}"
+        self._pressure = constant_or_parse(spec.pressure, ("t", "x", "y"), f"{where}.pressure")
+        self._vector = [constant_or_parse(c, ("t", "x", "y"), f"{where}.vector")
+                        for c in spec.vector]
+
+    def _free(self) -> bool:
+        return all(e.is_constant and e.value() == 0.0 for e in [self._pressure, *self._vector])
 
     def traction(self):
-        t = self._vector
-        if self.spec.pressure:
-            t = t - self.spec.pressure * self.ctx.normal
-        return t
+        X = ufl.SpatialCoordinate(self.ctx.mesh)
+        symbols = {"t": self.ctx.time, "x": X[0], "y": X[1]}
+        vector = ufl.as_vector([e.ufl(**symbols) for e in self._vector])
+        return vector - self._pressure.ufl(**symbols) * self.ctx.normal
 
     def terms(self):
-        if not self.spec.pressure and not any(self.spec.vector):
+        if self._free():
             return {}  # traction-free: nothing to assemble
         return {f"traction:{self.name}":
                 -ufl.dot(self.traction(), self.ctx.w) * self.ctx.ds(self.name)}
@@ -143,6 +152,9 @@ class SlipWall(Boundary):
         self.nodal_normal = self._nodal_normal()
         dofs = _boundary_dofs(ctx, name)
         self.nodes = dofs[dofs < ctx.V.dofmap.index_map.size_local]  # owned wall nodes
+        # g n at the wall nodes (zero elsewhere): the accumulated normal displacement g
+        # times the wall's nodal normal, so that g n . n_facet = g on the wall's facets.
+        self.normal_gap = dolfinx.fem.Function(ctx.V, name=f"{name}_normal_gap")
 
     def _nodal_normal(self):
         """The wall's unit normal at its own nodes (zero elsewhere), from its facets only."""
@@ -166,10 +178,21 @@ class SlipWall(Boundary):
         normal.x.scatter_forward()
         return normal
 
+    def _wall_speed(self):
+        """The wall's prescribed speed along its outward normal (0 for a symmetry line)."""
+        value = getattr(self.spec, "normal_velocity", 0.0)
+        return constant_or_parse(value, ("t",), f"boundaries.{self.name}.normal_velocity")
+
     def normal_pressure(self):
-        """p_n at the quadrature points, compressive positive."""
+        """p_n at the quadrature points, compressive positive: the penalty on the normal
+        gap after the step, g + dt (v.n - v_w)."""
         ctx = self.ctx
-        return self.stiffness * ufl.dot(ctx.u + ctx.dt * ctx.v, ctx.normal)
+        penetration_rate = ufl.dot(ctx.v, ctx.normal)
+        speed = self._wall_speed()
+        if not (speed.is_constant and speed.value() == 0.0):
+            penetration_rate = penetration_rate - speed.ufl(t=ctx.time)
+        return self.stiffness * (ufl.dot(self.normal_gap, ctx.normal)
+                                 + ctx.dt * penetration_rate)
 
     def traction(self):
         return -self.normal_pressure() * self.ctx.normal
@@ -190,13 +213,39 @@ class SlipWall(Boundary):
         tangent = np.column_stack([-n[:, 1], n[:, 0]])
         flip = (tangent[:, 1] < 0) | ((tangent[:, 1] == 0) & (tangent[:, 0] < 0))
         tangent[flip] *= -1
-        u, v = self._nodal(self.ctx.u), self._nodal(self.ctx.v)
+        gap, v = self._nodal(self.normal_gap), self._nodal(self.ctx.v)
         stiffness = float(self.stiffness.value)
         xyz = self.ctx.V.tabulate_dof_coordinates()[self.nodes]
         return {"x": xyz[:, 0], "y": xyz[:, 1], "normal": n, "tangent": tangent,
-                "p_n": stiffness * np.einsum("ij,ij->i", u, n),
+                "p_n": stiffness * np.einsum("ij,ij->i", gap, n),
                 "tau": np.zeros(len(self.nodes)), "slip": np.zeros(len(self.nodes), bool),
                 "v_n": np.einsum("ij,ij->i", v, n), "v_t": np.einsum("ij,ij->i", v, tangent)}
+
+    def _advance_gap(self):
+        """g += dt v.n at the owned wall nodes (then shared with the ghosts)."""
+        n = self._nodal(self.nodal_normal)
+        v = self._nodal(self.ctx.v)
+        dt = float(self.ctx.dt.value)
+        speed = float(self._wall_speed().numpy(t=float(self.ctx.time.value)))
+        values = self.normal_gap.x.array.reshape(-1, 2)
+        gap = np.einsum("ij,ij->i", values[self.nodes], n) \
+            + dt * (np.einsum("ij,ij->i", v, n) - speed)
+        values[self.nodes] = gap[:, None] * n
+        self.normal_gap.x.scatter_forward()
+
+    def commit(self):
+        self._advance_gap()
+
+    def state(self):
+        return {"normal_gap": self.normal_gap.x.array.copy()}
+
+    def load_state(self, state):
+        if "normal_gap" in state:
+            self.normal_gap.x.array[:] = state["normal_gap"]
+
+
+# Squared trial tractions below TIE_FLOOR E^2 count as zero (a tie, see friction_traction).
+TIE_FLOOR = 1e-24
 
 
 class FrictionWall(SlipWall):
@@ -206,6 +255,8 @@ class FrictionWall(SlipWall):
         super().__init__(name, spec, ctx, penalty)
         self.mu_w = spec.mu_w
         self.friction_history = dolfinx.fem.Function(ctx.V)  # committed t_t at the wall nodes
+        self.tie_direction = dolfinx.fem.Function(ctx.V)  # the slip branch taken at ties
+        self._ties = None
         self._slipping = np.zeros(len(self.nodes), bool)
 
     def friction_traction(self):
@@ -222,15 +273,51 @@ class FrictionWall(SlipWall):
         # Written with ge() rather than max_value so that an unloaded wall (p_n = 0, as at the
         # start of filling) still linearises the friction's growth with the pressure.
         limit = self.mu_w * ufl.conditional(ufl.ge(p_n, 0.0), p_n, 0.0)
+        squared = ufl.dot(trial, trial)
         # The floor keeps the slip branch's derivative finite where the trial vanishes.
-        floor = (1e-12 * ctx.E) ** 2
-        magnitude = ufl.sqrt(ufl.dot(trial, trial) + floor)
-        # Where the trial vanishes the slip direction is undefined; there the friction is
-        # zero in value, and its linearisation takes the direction that resists gravity.
-        uphill = tangential(-ctx.gravity / ufl.sqrt(ufl.dot(ctx.gravity, ctx.gravity) + 1e-30))
-        direction = ufl.conditional(ufl.gt(ufl.dot(trial, trial), floor),
-                                    trial / magnitude, uphill)
-        return ufl.conditional(ufl.gt(magnitude, limit), limit * direction, trial)
+        magnitude = ufl.sqrt(squared + TIE_FLOOR * ctx.E ** 2)
+        returned = ufl.conditional(ufl.gt(magnitude, limit), limit * trial / magnitude, trial)
+        # A tie (trial and limit both zero: an unloaded wall at rest, the first iterate of a
+        # fill) has value zero on either branch but no derivative: the return is positively
+        # homogeneous there, so which branch is right depends on the solution. The branch is
+        # the one the step's elastic predictor picks (`choose_tie_branches`): slip along
+        # `tie_direction` where the predicted trial exceeds the predicted limit, stick
+        # (tie_direction = 0) where it does not (a body at rest below the friction angle).
+        slip_tie = ufl.gt(ufl.dot(self.tie_direction, self.tie_direction), 0.5)
+        at_tie = ufl.conditional(slip_tie, limit * self.tie_direction, trial)
+        return ufl.conditional(ufl.le(squared, TIE_FLOOR * ctx.E ** 2), at_tie, returned)
+
+    def _tie_mask(self) -> np.ndarray:
+        """Wall nodes whose trial traction and limit both vanish at the current v."""
+        trial, limit = self._nodal_trial()
+        floor = TIE_FLOOR * self.ctx.E ** 2
+        return (np.einsum("ij,ij->i", trial, trial) <= floor) & (limit ** 2 <= floor)
+
+    def has_ties(self) -> bool:
+        """Whether any wall node (on any rank) is at a tie at the current iterate."""
+        return self.ctx.mesh.comm.allreduce(bool(self._tie_mask().any()))
+
+    def tie_counts(self) -> tuple[int, int]:
+        """(wall nodes at a tie at the current iterate, wall nodes), over all ranks."""
+        comm = self.ctx.mesh.comm
+        return comm.allreduce(int(self._tie_mask().sum())), comm.allreduce(len(self.nodes))
+
+    def mark_ties(self) -> None:
+        """Remember the ties of the step's first iterate (before the predictor moves v)."""
+        self._ties = self._tie_mask()
+
+    def choose_tie_branches(self, predicted: bool) -> None:
+        """At the remembered ties: slip along the predicted trial where the prediction (v
+        now holds the elastic predictor) slides, stick elsewhere; `predicted = False`
+        resets every tie to stick (the elastic branch) for the predictor itself."""
+        values = self.tie_direction.x.array.reshape(-1, 2)
+        values[:] = 0.0
+        if predicted and self._ties is not None:
+            trial, limit = self._nodal_trial()
+            magnitude = np.linalg.norm(trial, axis=1)
+            slide = self._ties & (magnitude > limit) & (magnitude > 0)
+            values[self.nodes[slide]] = trial[slide] / magnitude[slide, None]
+        self.tie_direction.x.scatter_forward()
 
     def traction(self):
         return super().traction() + self.friction_traction()
@@ -242,20 +329,26 @@ class FrictionWall(SlipWall):
                 -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name))
         return terms
 
-    def _nodal_return(self):
-        """The friction return at the wall nodes, from the converged v and the history."""
+    def _nodal_trial(self):
+        """(trial traction, limit mu_w max(p_n, 0)) at the owned wall nodes, for the current
+        v and the committed history."""
         ctx = self.ctx
         n = self._nodal(self.nodal_normal)
         stiffness = float(self.stiffness.value)
         dt = float(ctx.dt.value)
-        u, v = self._nodal(ctx.u), self._nodal(ctx.v)
-        p_n = stiffness * np.einsum("ij,ij->i", u + dt * v, n)
+        gap, v = self._nodal(self.normal_gap), self._nodal(ctx.v)
+        speed = float(self._wall_speed().numpy(t=float(ctx.time.value)))
+        p_n = stiffness * (np.einsum("ij,ij->i", gap + dt * v, n) - dt * speed)
 
         def tangential(a):
             return a - np.einsum("ij,ij->i", a, n)[:, None] * n
 
         trial = tangential(self._nodal(self.friction_history)) - stiffness * dt * tangential(v)
-        limit = self.mu_w * np.maximum(p_n, 0.0)
+        return trial, self.mu_w * np.maximum(p_n, 0.0)
+
+    def _nodal_return(self):
+        """The friction return at the wall nodes, from the converged v and the history."""
+        trial, limit = self._nodal_trial()
         magnitude = np.linalg.norm(trial, axis=1)
         slipping = magnitude > limit
         scale = np.ones_like(magnitude)
@@ -263,18 +356,20 @@ class FrictionWall(SlipWall):
         return trial * scale[:, None], slipping
 
     def commit(self):
-        """Called before the displacement is advanced: u still holds the start of the step."""
+        """The friction return reads the gap of the step's start, so it goes first."""
         returned, self._slipping = self._nodal_return()
         values = self.friction_history.x.array.reshape(-1, 2)
         values[:] = 0.0
         values[self.nodes] = returned
         self.friction_history.x.scatter_forward()
+        super().commit()
 
     def state(self):
-        return {"friction_history": self.friction_history.x.array.copy(),
+        return {**super().state(), "friction_history": self.friction_history.x.array.copy(),
                 "slipping": self._slipping.copy()}
 
     def load_state(self, state):
+        super().load_state(state)
         if "friction_history" in state:
             self.friction_history.x.array[:] = state["friction_history"]
             self._slipping[:] = state["slipping"]

@@ -74,7 +74,6 @@ class FormContext:
     Q: object  # stress-history quadrature space (4 values per point)
     v: object  # unknown velocity (the current iterate)
     v_n: object  # committed velocity of the last step
-    u: object  # accumulated displacement (the integral of v), for the wall penalty
     stress_n: object  # committed stress history
     dt: object  # Constant
     inverse_dt: object  # Constant 1/dt (0 while post-processing a committed state)
@@ -199,20 +198,25 @@ class MohrCoulombMaterial(_StressHistory):
     needs_return_map = True
     # At the apex of a cohesionless cone (c = 0: the free surface, the outlet, any point
     # pulled into tension) the return map sends a whole cone of trial states to the zero
-    # stress, so its derivative there is exactly zero, and a quasi-static scene has no mass
-    # to keep the matrix invertible. The assembled matrix adds this fraction of the elastic
-    # stiffness at those points only; everywhere else it is the exact tangent, so full
-    # Newton converges quadratically once the active set (elastic / plane / edge / apex,
-    # stick / slip) has settled. The matrix-free exact action goes without it.
+    # stress, so its derivative there is exactly zero. A dynamic scene's mass keeps the
+    # matrix invertible anyway, and its Jacobian is exact everywhere. A quasi-static scene
+    # has no mass: there the assembled matrix adds this fraction of the elastic stiffness
+    # at the apex points only (`apex_floor`), and is exact everywhere else, so Newton still
+    # converges quadratically once the active set (elastic / plane / edge / apex, stick /
+    # slip) has settled and no point stays at the apex. The matrix-free exact action never
+    # carries it.
     TANGENT_FLOOR = 1e-3
 
-    def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None):
+    def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None,
+                 apex_floor: bool = True):
         from . import material as point_maths
         super().__init__(ctx, convection)
         self.spec, self.tangent_kind = spec, tangent
+        self.floor = self.TANGENT_FLOOR if apex_floor else 0.0
         self.maths = point_maths
-        self.point_material = point_maths.MohrCoulomb(E=spec.E, nu=spec.nu, phi=spec.phi,
-                                                      psi=spec.psi, c=spec.c)
+        self.point_material = point_maths.MohrCoulomb(
+            E=spec.E, nu=spec.nu, phi=spec.phi, psi=spec.psi, c=spec.c,
+            tension_cutoff=spec.tension_cutoff_or_none)
         self.D = point_maths.elastic_stiffness(spec.E, spec.nu)
         self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
         degree = quadrature_degree(ctx.velocity_degree)
@@ -231,14 +235,14 @@ class MohrCoulombMaterial(_StressHistory):
     def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
         """The stress block: the tangent at the iterate times the trial strain increment.
 
-        The assembled matrix (`preconditioner`) adds the elastic floor at the apex points
-        (see TANGENT_FLOOR); the exact Jacobian's action goes without it.
+        The assembled matrix (`preconditioner`) of a quasi-static scene adds the elastic
+        floor at the apex points (see TANGENT_FLOOR); the exact Jacobian's action never.
         """
         C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
         increment = ctx.dt * strain_vector(trial)
         d_stress = C * increment
-        if preconditioner:
-            d_stress = d_stress + self.TANGENT_FLOOR * self.apex * elastic_stress_increment(
+        if preconditioner and self.floor > 0:
+            d_stress = d_stress + self.floor * self.apex * elastic_stress_increment(
                 increment, self.lmbda, self.shear_modulus)
         return ufl.inner(as_tensor2(d_stress), ufl.grad(ctx.w)) * ctx.dx
 
@@ -277,11 +281,14 @@ class MohrCoulombMaterial(_StressHistory):
         return {"equivalent_plastic_strain": self.plastic_strain, "yielded": self.yielded}
 
 
-def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection=None):
+def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection=None,
+                 apex_floor: bool = True):
+    """`apex_floor`: whether the assembled Jacobian needs the apex floor (a scene without
+    mass, see MohrCoulombMaterial.TANGENT_FLOOR)."""
     if spec.model == "elastic":
         return ElasticMaterial(spec, ctx, convection)
     if spec.model == "mohr_coulomb":
-        return MohrCoulombMaterial(spec, ctx, tangent, convection)
+        return MohrCoulombMaterial(spec, ctx, tangent, convection, apex_floor)
     raise NotImplementedError(f"material model '{spec.model}' is not available")
 
 

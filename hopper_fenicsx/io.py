@@ -13,17 +13,37 @@ from pathlib import Path
 
 import dolfinx.fem
 import numpy as np
+import ufl
 
 from . import compat, forms
 from .references import janssen_pressure
 
 WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip",
                 "p_n_facet", "tau_facet"]
+# One row per boundary per output time: the force it exerts on the material (N/m), see
+# problem.Reaction for the normal and tangential parts' signs.
+REACTION_COLUMNS = ["time", "boundary", "Fx", "Fy", "F_normal", "F_tangential"]
 # One row per attempted step: a retried step appears with converged = 0 and its reason.
 HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
                    "jacobian_assemblies", "factorisations", "linear_iterations", "seconds",
-                   "assembly_seconds", "solve_seconds", "return_map_seconds", "cfl",
-                   "discharge_rate", "inflow_rate"]
+                   "assembly_seconds", "solve_seconds", "return_map_seconds",
+                   "last_contraction", "continuation", "cfl", "discharge_rate",
+                   "inflow_rate"]
+# output.residuals: one row per SNES iteration of every attempted step (norm 0 is the start).
+RESIDUAL_COLUMNS = ["step", "time", "dt", "converged", "iteration", "norm", "contraction"]
+
+
+def residual_rows(history: list[dict]) -> list[dict]:
+    """The per-iteration residual norms of the steps in `history` (see RESIDUAL_COLUMNS)."""
+    rows = []
+    for h in history:
+        norms = h.get("norms", ())
+        for k, norm in enumerate(norms):
+            contraction = norm / norms[k - 1] if k and norms[k - 1] else float("nan")
+            rows.append({"step": h["step"], "time": h["time"], "dt": h["dt"],
+                         "converged": h["converged"], "iteration": k, "norm": norm,
+                         "contraction": contraction})
+    return rows
 
 
 class StagedDirectory:
@@ -50,6 +70,14 @@ class StagedDirectory:
         self.comm.Barrier()
         return self.target
 
+    def discard(self) -> None:
+        """Remove the staging folder: the run stopped before it produced anything (a scene
+        error found only once the mesh is read), so there is nothing to keep."""
+        self.comm.Barrier()
+        if self.comm.rank == 0:
+            shutil.rmtree(self.path)
+        self.comm.Barrier()
+
     def fail(self) -> Path:
         failed = self.target.with_name(self.target.name + ".failed")
         self.comm.Barrier()
@@ -61,8 +89,18 @@ class StagedDirectory:
         return failed
 
 
+def _deviator_vector(deviator):
+    """A plane-strain deviator's 2x2 tensor as the 4-vector [xx, yy, zz, xy]: traceless in
+    3-D, so its zz is minus the in-plane trace."""
+    return ufl.as_vector([deviator[0, 0], deviator[1, 1], -(deviator[0, 0] + deviator[1, 1]),
+                          deviator[0, 1]])
+
+
 class FieldWriter:
-    """fields.xdmf: velocity (P1), stress components and mean pressure (cell averages)."""
+    """fields.xdmf: velocity (P1), the total stress's components and mean pressure (cell
+    averages), and with a viscosity the viscous part's components."""
+
+    COMPONENTS = ("xx", "yy", "zz", "xy")
 
     def __init__(self, problem, path: Path):
         mesh = problem.mesh
@@ -71,26 +109,48 @@ class FieldWriter:
         self.file.write_mesh(mesh)
         self.velocity = dolfinx.fem.Function(compat.vector_space(mesh, 1), name="velocity")
         cell_space = compat.scalar_space(mesh, "DG", 0)
-        names = ["stress_xx", "stress_yy", "stress_zz", "stress_xy"]
-        self.components = [dolfinx.fem.Function(cell_space, name=n) for n in names]
         self.pressure = dolfinx.fem.Function(cell_space, name="mean_pressure")
-        self.stress, self._project = forms.lumped_projection(
-            problem.stress_n, compat.tensor_dg_space(mesh, 0, 4), problem.ctx.dx)
+        # The total stress is the rate-independent history plus the viscous stress of the
+        # velocity (the committed one: this writes inside committed_state()), as in the
+        # residual's "stress" and "viscous" terms; what the walls and supports carry.
+        stresses = {"stress": problem.stress_n}
+        viscosity = problem.scene.material.viscosity
+        if viscosity > 0:
+            viscous = _deviator_vector(forms.viscous_stress(problem.v, viscosity))
+            stresses = {"stress": problem.stress_n + viscous, "viscous_stress": viscous}
+        tensor_space = compat.tensor_dg_space(mesh, 0, 4)
+        self.stresses = {
+            prefix: ([dolfinx.fem.Function(cell_space, name=f"{prefix}_{c}")
+                      for c in self.COMPONENTS],
+                     forms.lumped_projection(expression, tensor_space, problem.ctx.dx)[1])
+            for prefix, expression in stresses.items()}
         self.material_fields = [forms.lumped_projection(f, cell_space, problem.ctx.dx, name)
                                 for name, f in problem.material.output_fields().items()]
 
     def write(self, t: float):
         self.velocity.interpolate(self.problem.v)
-        values = self._project().x.array.reshape(-1, 4)
-        for i, component in enumerate(self.components):
-            component.x.array[:] = values[:, i]
-        self.pressure.x.array[:] = -values[:, :3].sum(axis=1) / 3.0
-        material_fields = [update() for _, update in self.material_fields]
-        for function in [self.velocity, *self.components, self.pressure, *material_fields]:
+        functions = [self.velocity]
+        for prefix, (components, project) in self.stresses.items():
+            values = project().x.array.reshape(-1, 4)
+            for i, component in enumerate(components):
+                component.x.array[:] = values[:, i]
+            functions += components
+            if prefix == "stress":
+                self.pressure.x.array[:] = -values[:, :3].sum(axis=1) / 3.0
+                functions.append(self.pressure)
+        functions += [update() for _, update in self.material_fields]
+        for function in functions:
             self.file.write_function(function, t)
 
     def close(self):
         self.file.close()
+
+
+def reaction_rows(problem, t: float) -> list[dict]:
+    """One row per boundary (REACTION_COLUMNS), on every rank. Collective: call inside
+    problem.committed_state()."""
+    return [{"time": t, "boundary": name, **reaction._asdict()}
+            for name, reaction in problem.reactions().items()]
 
 
 class WallStations:
@@ -249,6 +309,13 @@ def read_csv(path: Path) -> list[dict]:
             except (TypeError, ValueError):
                 pass
     return rows
+
+
+def write_history(directory: Path, output, history: list[dict]) -> None:
+    """history.csv, and residuals.csv if the scene asks for it (`output.residuals`)."""
+    write_csv(directory / "history.csv", HISTORY_COLUMNS, history)
+    if output.residuals:
+        write_csv(directory / "residuals.csv", RESIDUAL_COLUMNS, residual_rows(history))
 
 
 def write_json(path: Path, data: dict) -> None:

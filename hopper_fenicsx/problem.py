@@ -9,6 +9,7 @@ import contextlib
 import time
 import importlib.util
 import tempfile
+import typing
 from pathlib import Path
 
 import dolfinx.fem
@@ -33,29 +34,67 @@ def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
         return path
     target = Path(workdir or tempfile.mkdtemp(prefix="hopper-mesh-")) / "mesh.msh"
     if scene.mesh.script:
-        _mesh_from_script(Path(scene.base_dir) / scene.mesh.script, target)
+        _mesh_from_script(Path(scene.base_dir) / scene.mesh.script, target,
+                          scene.mesh.arguments)
     else:
         write_msh(scene.geometry, target)
     return target
 
 
-def _mesh_from_script(script: Path, target: Path) -> None:
+def _one_line(error: Exception) -> str:
+    return f"{type(error).__name__}: {' '.join(str(error).split())}"
+
+
+def _mesh_from_script(script: Path, target: Path, parameters: dict) -> None:
+    """Mesh the model that `script`'s build_model(**parameters) makes. The script is the
+    user's code: whatever it raises is reported as a scene error on mesh.script, in one
+    line, not as a traceback."""
     if not script.exists():
         raise SceneError("mesh.script", f"no script {script}")
     spec = importlib.util.spec_from_file_location("hopper_mesh_script", script)
     module = importlib.util.module_from_spec(spec)
-    spec.loader.exec_module(module)
+    try:
+        spec.loader.exec_module(module)
+    except Exception as error:
+        raise SceneError("mesh.script", f"{script} fails to import: "
+                         f"{_one_line(error)}") from None
     if not hasattr(module, "build_model"):
         raise SceneError("mesh.script", f"{script} defines no build_model()")
     import gmsh
     gmsh.initialize()
     try:
         gmsh.option.setNumber("General.Terminal", 0)
-        module.build_model()
-        gmsh.model.mesh.generate(2)
+        try:
+            module.build_model(**parameters)
+        except Exception as error:
+            raise SceneError("mesh.script", f"build_model() of {script.name} raised "
+                             f"{_one_line(error)}") from None
+        try:
+            gmsh.model.mesh.generate(2)
+        except Exception as error:
+            raise SceneError("mesh.script", f"gmsh cannot mesh the model of {script.name}: "
+                             f"{_one_line(error)}") from None
         gmsh.write(str(target))
     finally:
         gmsh.finalize()
+
+
+class Reaction(typing.NamedTuple):
+    """The force a boundary exerts on the material (N per metre depth)."""
+    Fx: float
+    Fy: float
+    # -F.n and F.t with the boundary's own outward normal n and tangent t at each point (at
+    # each support node), summed: on a boundary of several straight pieces (both bin walls
+    # of the full model) the pieces' normal forces add up instead of cancelling.
+    F_normal: float  # the boundary's push on the material: compressive positive
+    F_tangential: float  # along t, which points up the boundary (along +x where it is level)
+
+
+def boundary_tangent(n):
+    """The unit tangent (-n_y, n_x) of the outward normal n, turned to point up the boundary
+    (along +x where it is level): the wall stations' tangent (SlipWall.station_values)."""
+    up = ufl.conditional(ufl.gt(abs(n[0]), 1e-12), ufl.sign(n[0]), -ufl.sign(n[1]))
+    return up * ufl.as_vector([-n[1], n[0]])
 
 
 def check_mesh_names(scene, mesh_file: Path) -> dict:
@@ -93,6 +132,8 @@ class Problem:
         self.predictor_scale = 1.0  # initial iterate of a step: predictor_scale * v^n
         self._load_rate = self._pending_load_rate = 0.0
         self._flux_forms = {}
+        self._reaction_parts = None  # built on the first reactions()
+        self._continuation_forms = None  # built on the first continuation retry
         self._cfl_per_second = 0.0  # of v^n; at rest until a step is committed
 
         degree = scene.solver.degree
@@ -100,11 +141,12 @@ class Problem:
         Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
-        self.u = dolfinx.fem.Function(V, name="displacement")
         self.stress_n = dolfinx.fem.Function(Q, name="stress_history")
+        # The solver's continuation retry (solver.StepSolver.solve_with_continuation).
+        self.continuation_viscosity = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
         self.ctx = forms.FormContext(
             mesh=self.mesh, facet_tags=self.facet_tags, boundary_ids=boundary_ids,
-            velocity_degree=degree, V=V, Q=Q, v=self.v, v_n=self.v_n, u=self.u,
+            velocity_degree=degree, V=V, Q=Q, v=self.v, v_n=self.v_n,
             stress_n=self.stress_n,
             dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(scene.time.dt)),
             inverse_dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1 / scene.time.dt)),
@@ -119,7 +161,8 @@ class Problem:
             self.convection = StressConvection(self.mesh, Q, self.v_n, self.ctx.dt,
                                                forms.quadrature_degree(degree))
         self.material = forms.material_for(scene.material, self.ctx, scene.solver.tangent,
-                                           self.convection)
+                                           self.convection,
+                                           apex_floor=scene.loading.quasi_static)
         self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
@@ -140,6 +183,19 @@ class Problem:
         stress_jacobian = self.material.stress_jacobian(self.ctx, trial, preconditioner)
         return jacobian if stress_jacobian is None else jacobian + stress_jacobian
 
+    def continuation_forms(self):
+        """(residual, Jacobian) forms with the artificial viscosity term
+        `continuation_viscosity grad v : grad w` of the solver's continuation retry;
+        compiled on first use, since most runs never need them."""
+        if self._continuation_forms is None:
+            ctx = self.ctx
+            term = self.continuation_viscosity * ufl.inner(ufl.grad(ctx.v), ufl.grad(ctx.w)) \
+                * ctx.dx
+            residual = forms.residual(self.terms) + term
+            self._continuation_forms = (dolfinx.fem.form(residual), dolfinx.fem.form(
+                self._jacobian(residual, preconditioner=True)))
+        return self._continuation_forms
+
     def jacobian_action_form(self, direction):
         """The Jacobian at the current iterate applied to the Function `direction`, as a
         linear form: the derivative of the residual in that direction."""
@@ -153,13 +209,15 @@ class Problem:
         self.ctx.inverse_dt.value = 1.0 / dt
         loading = self.scene.loading
         self.ctx.gravity.value[:] = (0.0, -loading.gravity_at(t))
-        # Quasi-static: the velocity is the load's rate of response, so the step's predictor
-        # is v^n scaled by this step's load rate over the last one's (zero once the load
-        # holds, v^n while it ramps). Dynamic: v^n, the paper's initial iterate.
+        # Quasi-static: the velocity is the response to the load's rate, so the step's
+        # predictor is v^n scaled by this step's gravity rate over the last one's: v^n while
+        # it ramps, zero in the first step after the ramp (the response stops with the load),
+        # and v^n again while gravity holds (a motion driven by the boundaries goes on).
+        # Dynamic: v^n, the paper's initial iterate.
         rate = (loading.gravity_at(t) - loading.gravity_at(t - dt)) / dt
         if loading.quasi_static:
             previous = self._load_rate
-            self.predictor_scale = rate / previous if previous else 0.0
+            self.predictor_scale = rate / previous if previous else 1.0
         self._pending_load_rate = rate
         for boundary in self.boundaries:
             boundary.update(t)
@@ -206,25 +264,22 @@ class Problem:
         return out
 
     def commit(self) -> None:
-        """The converged step becomes history (the order matters: u last)."""
+        """The converged step becomes history."""
         start = time.perf_counter()
         self.material.commit()
         self.return_map_seconds += time.perf_counter() - start
         for boundary in self.boundaries:
             boundary.commit()
-        dt = float(self.ctx.dt.value)
-        self.u.x.array[:] += dt * self.v.x.array
         self.v_n.x.array[:] = self.v.x.array
         self._load_rate = self._pending_load_rate
         self._cfl_per_second = self._measure_cfl_per_second()
 
     def load_state(self, other: "Problem") -> None:
         """Start at rest from `other`'s committed state (built on the same mesh object):
-        its stress history, wall histories, accumulated wall displacement, plastic strain."""
+        its stress history, wall histories (normal gap, friction), plastic strain."""
         if other.mesh is not self.mesh:
             raise ValueError("load_state needs both problems on one mesh object")
         self.stress_n.x.array[:] = other.stress_n.x.array
-        self.u.x.array[:] = other.u.x.array
         self.v.x.array[:] = 0.0
         self.v_n.x.array[:] = 0.0
         self._cfl_per_second = 0.0
@@ -234,13 +289,40 @@ class Problem:
             if boundary.name in theirs and type(theirs[boundary.name]) is type(boundary):
                 boundary.load_state(theirs[boundary.name].state())
 
+    def apply_initial_velocity(self) -> None:
+        """v = v^n = `initial.velocity` at t = 0; nothing if it is empty (at rest). Called
+        after load_state, it replaces the preceding scene's rest velocity. Collective: a
+        component that is not finite at some node is a SceneError on every rank."""
+        components = self.scene.initial.velocity_expressions()
+        if not components:
+            return
+        X = self.ctx.V.tabulate_dof_coordinates()
+        error = None
+        try:
+            for component in components:
+                component.check_finite("initial.velocity", x=X[:, 0], y=X[:, 1])
+        except SceneError as err:
+            error = err
+        errors = [e for e in self.comm.allgather(error) if e is not None]
+        if errors:
+            raise errors[0]
+        self.v_n.interpolate(lambda X: np.vstack([c.numpy(x=X[0], y=X[1])
+                                                  for c in components]))
+        self.v_n.x.scatter_forward()
+        self.v.x.array[:] = self.v_n.x.array
+        self.v.x.scatter_forward()
+        self._cfl_per_second = self._measure_cfl_per_second()  # the first step's dt cap
+
     @contextlib.contextmanager
     def committed_state(self):
         """With dt = 0 every trial quantity (stress, wall tractions, residual) equals the
         committed one, so post-processing reads the converged state exactly."""
         dt, inverse = float(self.ctx.dt.value), float(self.ctx.inverse_dt.value)
         self.ctx.dt.value = 0.0
-        self.ctx.inverse_dt.value = 0.0  # v = v^n after a commit: no inertia left either
+        self.ctx.inverse_dt.value = 0.0  # v = v^n: no inertia left either
+        # After a commit v is v^n already; after a failed step it holds the last iterate,
+        # which the viscous and convection terms (and the written velocity) must not see.
+        self.v.x.array[:] = self.v_n.x.array
         self.material.show_committed()
         try:
             yield self
@@ -262,26 +344,67 @@ class Problem:
         g = -float(self.ctx.gravity.value[1])
         return self.assemble_total(self.scene.material.rho * g * self.ctx.dx)
 
-    def vertical_reactions(self) -> dict:
-        """Vertical force (N/m, up positive) that each boundary exerts on the fill."""
-        e_y = ufl.as_vector([0.0, 1.0])
-        forces = {}
+    def _assembled_rows(self, form) -> np.ndarray:
+        """The owned nodes' rows (one per node, [x, y]) of an assembled linear form."""
+        vec = dolfinx.fem.petsc.assemble_vector(form)
+        vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        rows = vec.array_r.reshape(-1, 2).copy()
+        vec.destroy()
+        return rows
+
+    def _build_reaction_parts(self) -> list:
+        """Per boundary, what its reaction is made of (compiled once):
+        ("support", nodes, normals, tangents): a Dirichlet boundary, whose force on each
+        owned support node is that node's residual row, with the boundary's unit frame there;
+        ("traction", forms): a wall or loaded boundary, the integrals of its traction (the
+        one the residual uses) along x, y, -n and t; ("free",): nothing to integrate."""
+        ctx = self.ctx
+        n = ctx.normal
+        t = boundary_tangent(n)
+        parts = []
         for boundary in self.boundaries:
-            traction = boundary.traction()
-            if traction is not None:
-                forces[boundary.name] = self.assemble_total(
-                    ufl.dot(traction, e_y) * self.ctx.ds(boundary.name))
-        # Supports: the residual without the Dirichlet rows is the support force on each dof.
-        b = dolfinx.fem.petsc.assemble_vector(self.residual_form)
-        b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        rows = b.array_r.reshape(-1, 2)
-        for boundary in self.boundaries:
+            ds = ctx.ds(boundary.name)
             nodes = getattr(boundary, "support_nodes", None)
             if nodes is not None:
-                forces[boundary.name] = self.comm.allreduce(float(np.sum(rows[nodes, 1])),
-                                                            op=MPI.SUM)
-        b.destroy()
-        return forces
+                frame = []
+                for direction in (n, t):
+                    rows = self._assembled_rows(
+                        dolfinx.fem.form(ufl.dot(direction, ctx.w) * ds))[nodes]
+                    frame.append(rows / np.linalg.norm(rows, axis=1)[:, None])
+                parts.append(("support", nodes, *frame))
+            elif not boundary.terms():
+                parts.append(("free",))
+            else:
+                traction = boundary.traction()
+                directions = (ufl.as_vector([1.0, 0.0]), ufl.as_vector([0.0, 1.0]), -n, t)
+                parts.append(("traction", [dolfinx.fem.form(ufl.dot(traction, d) * ds)
+                                           for d in directions]))
+        return parts
+
+    def reactions(self) -> dict[str, Reaction]:
+        """The force each boundary exerts on the material, by name (see `Reaction`).
+        Collective; of the committed state inside committed_state()."""
+        if self._reaction_parts is None:
+            self._reaction_parts = self._build_reaction_parts()
+        local = np.zeros((len(self.boundaries), 4))
+        rows = None
+        for i, part in enumerate(self._reaction_parts):
+            if part[0] == "traction":
+                local[i] = [dolfinx.fem.assemble_scalar(form) for form in part[1]]
+            elif part[0] == "support":
+                # The residual without the Dirichlet rows is the support force on each dof.
+                if rows is None:
+                    rows = self._assembled_rows(self.residual_form)
+                _, nodes, normals, tangents = part
+                force = rows[nodes]
+                local[i] = [*force.sum(axis=0), -np.sum(force * normals),
+                            np.sum(force * tangents)]
+        total = self.comm.allreduce(local, op=MPI.SUM)
+        return {b.name: Reaction(*map(float, total[i])) for i, b in enumerate(self.boundaries)}
+
+    def vertical_reactions(self) -> dict:
+        """Vertical force (N/m, up positive) that each boundary exerts on the fill."""
+        return {name: reaction.Fy for name, reaction in self.reactions().items()}
 
     def term_names(self) -> list[str]:
         return list(self.terms)

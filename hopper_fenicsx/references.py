@@ -7,13 +7,15 @@ import numpy as np
 
 
 def janssen_pressure(depth, rho: float, g: float, hydraulic_radius: float, mu_w: float,
-                     K: float):
-    """Janssen's horizontal wall pressure at `depth` below the fill surface (Pa)."""
+                     K: float, surcharge: float = 0.0):
+    """Janssen's horizontal wall pressure at `depth` below the fill surface (Pa); a
+    `surcharge` q (a vertical pressure on the surface) decays as K q exp(-z / z0)."""
     depth = np.asarray(depth, dtype=float)
     if mu_w == 0:
-        return K * rho * g * depth
+        return K * (rho * g * depth + surcharge)
     z0 = hydraulic_radius / (K * mu_w)
-    return rho * g * hydraulic_radius / mu_w * (1.0 - np.exp(-depth / z0))
+    decay = np.exp(-depth / z0)
+    return rho * g * hydraulic_radius / mu_w * (1.0 - decay) + K * surcharge * decay
 
 
 def discharge_hopper_factor(phi_deg: float, mu_w: float, beta_deg: float) -> float:

@@ -78,6 +78,7 @@ def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log) -> Probl
     """Run the preceding scene `first` in memory; its problem's mesh and state seed the
     run of scene `name`."""
     problem = Problem(first, comm, mesh_file=mesh_file)
+    problem.apply_initial_velocity()
     log(f"{name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
     try:
         record = simulate(problem, log=lambda *a, **k: None)
@@ -109,8 +110,12 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
             problem.load_state(first)
         else:
             problem = Problem(scene, comm, mesh_file=mesh_file)
+        problem.apply_initial_velocity()  # after load_state: it replaces the rest state
     except SolverError:
         staged.fail()
+        raise
+    except SceneError:
+        staged.discard()  # e.g. an initial velocity that is not finite on the mesh
         raise
     if comm.rank == 0:
         (out / "scene.toml").write_text(scene.to_toml())
@@ -120,16 +125,19 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
     fields = io.FieldWriter(problem, out / "fields.xdmf") if scene.output.xdmf else None
     stations = io.WallStations(problem)
     wall_rows: list = []
+    reaction_rows: list = []
     written = []
 
     def on_output(t):
         with problem.committed_state():
             wall_rows.extend(stations.rows(t))
+            reaction_rows.extend(io.reaction_rows(problem, t))
             if fields is not None:
                 fields.write(t)
         written.append(t)
         if comm.rank == 0:
             io.write_csv(out / "wall_pressure.csv", io.WALL_COLUMNS, wall_rows)
+            io.write_csv(out / "reactions.csv", io.REACTION_COLUMNS, reaction_rows)
 
     if scene.initial.from_scene:
         on_output(0.0)  # the state the run starts from
@@ -142,7 +150,7 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
         if fields is not None:
             fields.close()
         if comm.rank == 0:
-            io.write_csv(out / "history.csv", io.HISTORY_COLUMNS, getattr(err, "history", []))
+            io.write_history(out, scene.output, getattr(err, "history", []))
         failed = staged.fail()
         err.args = (f"{err.args[0]}; output up to the last good step (t = {last_good:.6g} s) "
                     f"is in {failed}",)
@@ -168,12 +176,16 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
         "equilibrium_error": abs(total - weight) / weight if weight > 0 else 0.0,
         "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
         "velocity_degree": scene.solver.degree,
+        "line_search": scene.solver.line_search,
+        # Of the converged steps that iterated: the share whose last iteration contracted
+        # the residual by 100 or more (Newton's quadratic end game).
+        "fast_final_contraction_fraction": _fast_fraction(converged),
     }
     if converged and "discharge_rate" in converged[-1]:
         summary["final_discharge_rate"] = converged[-1]["discharge_rate"]
         summary["final_inflow_rate"] = converged[-1]["inflow_rate"]
     if comm.rank == 0:
-        io.write_csv(out / "history.csv", io.HISTORY_COLUMNS, record.history)
+        io.write_history(out, scene.output, record.history)
         io.write_json(out / "summary.json", summary)
         if scene.output.figures:
             io.plot_wall_pressure(out / "figures" / "wall_pressure.png", wall_rows, scene)
@@ -186,6 +198,13 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
         f"{record.factorisations} factorisations, {summary['runtime_s']:.1f} s; "
         f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
     return RunResult(final, summary, wall_rows, record.history, problem)
+
+
+def _fast_fraction(steps: list[dict], below: float = 0.01) -> float:
+    contractions = [h["last_contraction"] for h in steps if h["iterations"] > 0]
+    if not contractions:
+        return 1.0
+    return sum(1 for c in contractions if c < below) / len(contractions)
 
 
 def main(argv=None) -> int:

@@ -14,7 +14,9 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 from .errors import SceneError
+from .expressions import constant_or_parse
 from .geometry import DEFAULT_MESHES, BinHopper
+from .material import MohrCoulomb
 
 PACKAGE_DIR = Path(__file__).resolve().parent
 SCENE_DIR = PACKAGE_DIR / "scenes"
@@ -26,15 +28,54 @@ def _require(condition: bool, field_name: str, message: str) -> None:
         raise SceneError(field_name, message)
 
 
+# A [mesh.parameters] table: (name, value) pairs, sorted by name, so that the frozen spec
+# holds no mutable dict and two scenes with the same table compare equal.
+MeshParameters = tuple[tuple[str, typing.Union[int, float, str]], ...]
+
+
 @dataclass(frozen=True)
 class MeshSpec:
     """Where the mesh comes from. An empty `file` means: the [geometry] bin-hopper."""
     file: str = ""
     script: str = ""  # a Python file whose build_model() makes a named 2-D gmsh model
+    # Keyword arguments of the script's build_model(**parameters): numbers and strings.
+    # A dict is accepted too (the Python API) and stored as MeshParameters.
+    parameters: MeshParameters = ()
 
     def __post_init__(self):
         _require(not (self.file and self.script), "mesh.file",
                  "give either mesh.file or mesh.script, not both")
+        pairs = self.parameters
+        if isinstance(pairs, typing.Mapping):
+            pairs = pairs.items()
+        pairs = tuple(tuple(pair) for pair in pairs)
+        for pair in pairs:
+            _require(len(pair) == 2 and isinstance(pair[0], str), "mesh.parameters",
+                     f"expected name = value pairs, got {pair!r}")
+            name, value = pair
+            where = f"mesh.parameters.{name}"
+            _require(name.isidentifier(), where, "must be a Python identifier: it is passed "
+                     "to build_model() as a keyword argument")
+            # Scalars only: a mesh needs sizes and names, and the TOML round trip stays exact.
+            _require(isinstance(value, (int, float, str)) and not isinstance(value, bool),
+                     where, f"expected a number or a string, got {value!r}")
+            _require(not isinstance(value, float) or math.isfinite(value), where,
+                     f"expected a finite number, got {value!r}")
+        _require(len({name for name, _ in pairs}) == len(pairs), "mesh.parameters",
+                 "a parameter is given twice")
+        _require(not pairs or bool(self.script), "mesh.parameters",
+                 "parameters are passed to mesh.script's build_model(); this scene has no "
+                 "mesh.script")
+        object.__setattr__(self, "parameters", tuple(sorted(pairs)))
+
+    @property
+    def arguments(self) -> dict:
+        """The keyword arguments of build_model()."""
+        return dict(self.parameters)
+
+
+# material.tension_cutoff's "none": TOML has no null, and a cut-off is never negative.
+NO_TENSION_CUTOFF = -1.0
 
 
 @dataclass(frozen=True)
@@ -47,6 +88,9 @@ class MaterialSpec:
     psi: float = 0.0  # dilatancy angle, degrees
     c: float = 0.0  # cohesion, Pa
     viscosity: float = 0.0  # mu of the Newtonian viscous part, Pa s
+    # Mohr-Coulomb only: the largest admissible principal stress (Pa), 0 <= it <= c cot(phi);
+    # NO_TENSION_CUTOFF (-1) means none.
+    tension_cutoff: float = NO_TENSION_CUTOFF
 
     def __post_init__(self):
         _require(self.model in ("elastic", "mohr_coulomb"), "material.model",
@@ -62,6 +106,18 @@ class MaterialSpec:
         _require(self.c >= 0, "material.c", f"cohesion must be >= 0, got {self.c}")
         _require(self.viscosity >= 0, "material.viscosity",
                  f"viscosity must be >= 0, got {self.viscosity}")
+        if self.tension_cutoff_or_none is not None:
+            # Not silently ignored: an elastic material has no yield surface to cut.
+            _require(self.model == "mohr_coulomb", "material.tension_cutoff",
+                     f"applies to model = \"mohr_coulomb\" only ({NO_TENSION_CUTOFF}: none)")
+            # The point-maths material owns the admissible range (>= 0, not above the apex).
+            MohrCoulomb(E=self.E, nu=self.nu, phi=self.phi, psi=self.psi, c=self.c,
+                        tension_cutoff=self.tension_cutoff)
+
+    @property
+    def tension_cutoff_or_none(self) -> float | None:
+        """The cut-off as material.MohrCoulomb takes it: None for NO_TENSION_CUTOFF."""
+        return None if self.tension_cutoff == NO_TENSION_CUTOFF else self.tension_cutoff
 
     @property
     def lateral_pressure_ratio(self) -> float:
@@ -88,12 +144,28 @@ class LoadingSpec:
         return self.gravity * min(1.0, t / self.ramp_time)
 
 
+INITIAL_VELOCITY_VARIABLES = ("x", "y")
+
+
 @dataclass(frozen=True)
 class InitialSpec:
     """Where a run starts: at rest and stress-free, or from the end of another scene."""
     # A built-in scene or a scene file (relative to this one), run first on the same mesh;
     # its committed stress, wall histories and plastic strain become this run's t = 0.
     from_scene: str = ""
+    # [vx, vy] at t = 0, each a number or an expression in x, y; empty: at rest. With
+    # from_scene it replaces the preceding scene's final (rest) velocity.
+    velocity: tuple = ()
+
+    def __post_init__(self):
+        _require(len(self.velocity) in (0, 2), "initial.velocity",
+                 "needs two components [vx, vy] (or none: at rest)")
+        self.velocity_expressions()  # a bad expression is a scene error now, not mid-run
+
+    def velocity_expressions(self) -> tuple:
+        """The components as `expressions.Expression`s in x, y (empty: at rest)."""
+        return tuple(constant_or_parse(value, INITIAL_VELOCITY_VARIABLES, "initial.velocity")
+                     for value in self.velocity)
 
 
 @dataclass(frozen=True)
@@ -102,7 +174,9 @@ class TimeSpec:
     t_end: float = 1.0
     dt_min: float = 0.0  # floor of the retry halvings (0: dt / 64)
     grow_after: int = 4  # good steps at a reduced dt before it doubles back
-    max_cfl: float = 0.0  # cap on the stress convection's Courant number (0: no cap)
+    # Cap on the stress convection's Courant number (0: no cap). The explicit upwind
+    # convection of a dynamic scene is bounded only for CFL <= 1 (convection.py).
+    max_cfl: float = 0.5
 
     def __post_init__(self):
         _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")
@@ -131,22 +205,29 @@ LINEAR_SOLVERS = ("direct", "krylov")
 @dataclass(frozen=True)
 class SolverSpec:
     degree: int = 2  # velocity: Lagrange P1 or P2
-    # "frozen": once per step (the paper, eq. 28); "newton": every iteration;
-    # "refresh": kept across steps, reassembled when an iteration contracts by less than
-    # refresh_ratio
-    jacobian: str = "frozen"
-    # How an iteration solves for its correction. "direct": with the LU of the assembled
-    # Jacobian alone (with jacobian = "frozen", the paper's chord iteration). "krylov":
-    # GMRES on the current iterate's exact Jacobian (applied matrix-free), preconditioned
-    # by that same LU: still one assembly and one factorisation per frozen step. With
-    # jacobian = "newton" the solve is direct either way.
+    # When the Jacobian matrix is assembled (and LU-factored). "newton" (the default): every
+    # iteration, the exact derivative of the residual, which converges quadratically and
+    # completes every scene of the robustness suite (README "Solver modes"). "frozen": once
+    # per step, at the step's first iterate (the paper's quasi-Newton, eq. 28). "refresh":
+    # kept across steps, reassembled when an iteration contracts by less than refresh_ratio.
+    jacobian: str = "newton"
+    # How an iteration solves for its correction with a frozen or refreshed matrix.
+    # "direct": with its LU alone (with jacobian = "frozen", the paper's chord iteration).
+    # "krylov": GMRES on the current iterate's exact Jacobian (applied matrix-free),
+    # preconditioned by that LU. With jacobian = "newton" the solve is direct either way.
     linear: str = "direct"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
-    line_search: str = "basic"  # PETSc SNES line search: basic (none), bt, l2, cp
+    # PETSc SNES line search: basic (none), bt, l2, cp. Backtracking on the residual norm is
+    # what the nonsmooth return maps need (a full Newton step from the stress-free state
+    # overshoots the yield and friction switches).
+    line_search: str = "bt"
     refresh_ratio: float = 0.5
     max_iterations: int = 200
-    rtol: float = 1e-9  # on the residual norm, relative to the step's first residual
-    atol: float = 1e-11  # on the residual norm, relative to the fill's weight
+    rtol: float = 1e-8  # on the residual norm, relative to the step's first residual
+    # On the residual norm, relative to the weight of the fill: a force imbalance of 1e-9 of the
+    # weight, above the rounding floor of the assembled residual (about 2e-11 of the weight in
+    # the default discharge, where iterations beyond it no longer contract).
+    atol: float = 1e-9
     divergence_factor: float = 1e6  # a residual this many times the first one diverges
     penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
     petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
@@ -177,6 +258,7 @@ class OutputSpec:
     every: int = 0  # also write every this many steps (0: only at `times`)
     xdmf: bool = True
     figures: bool = True
+    residuals: bool = False  # residuals.csv: the residual norm of every SNES iteration
 
     def __post_init__(self):
         _require(self.every >= 0, "output.every", f"must be >= 0, got {self.every}")
@@ -199,15 +281,19 @@ class Velocity:
 
 @dataclass(frozen=True)
 class Traction:
-    """Prescribed traction: a normal pressure (compressive positive) plus a vector."""
-    pressure: float = 0.0
-    vector: tuple[float, ...] = (0.0, 0.0)
+    """Prescribed traction: a normal pressure (compressive positive) plus a vector; each a
+    number or an expression in t, x, y (a ramped load: "1e4 * min(t / 0.5, 1)")."""
+    pressure: float | str = 0.0
+    vector: tuple = (0.0, 0.0)
     kind: str = "traction"
 
 
 @dataclass(frozen=True)
 class Slip:
-    """v.n = 0 without friction."""
+    """v.n = v_w without friction. `normal_velocity` v_w: the wall's own speed along its
+    outward normal (positive: it moves away from the material, like a retaining wall
+    yielding; negative: a piston), a number or an expression in t."""
+    normal_velocity: float | str = 0.0
     kind: str = "slip"
 
 
@@ -219,8 +305,9 @@ class Symmetry:
 
 @dataclass(frozen=True)
 class Friction:
-    """v.n = 0 with Coulomb friction, |t_t| <= mu_w p_n."""
+    """v.n = v_w with Coulomb friction, |t_t| <= mu_w p_n (v_w as for `slip`)."""
     mu_w: float = 0.4
+    normal_velocity: float | str = 0.0
     kind: str = "friction"
 
 
@@ -235,10 +322,14 @@ def _validate_boundary(name: str, spec) -> None:
     if isinstance(spec, Velocity):
         _require(len(spec.value) == 2, f"{where}.value", "needs two components [vx, vy]")
         for v in spec.value:
-            _require(isinstance(v, (int, float, str)) and not isinstance(v, bool),
-                     f"{where}.value", f"component {v!r} is not a number or an expression")
+            constant_or_parse(v, ("t", "x", "y"), f"{where}.value")
+    if isinstance(spec, (Slip, Friction)):
+        constant_or_parse(spec.normal_velocity, ("t",), f"{where}.normal_velocity")
     if isinstance(spec, Traction):
         _require(len(spec.vector) == 2, f"{where}.vector", "needs two components [tx, ty]")
+        constant_or_parse(spec.pressure, ("t", "x", "y"), f"{where}.pressure")
+        for v in spec.vector:
+            constant_or_parse(v, ("t", "x", "y"), f"{where}.vector")
 
 
 @dataclass(frozen=True)
@@ -265,6 +356,11 @@ class Scene:
             if self.geometry.model == "full" and symmetry_lines:
                 raise SceneError(f"boundaries.{symmetry_lines[0]}",
                                  "the full bin-hopper model has no symmetry line")
+        # Without inertia v^n enters a step only as the solver's first iterate, so an
+        # initial velocity would change no result: refused rather than silently ignored.
+        _require(not (self.initial.velocity and self.loading.quasi_static), "initial.velocity",
+                 "a quasi-static scene has no inertia, so an initial velocity has no effect; "
+                 "it needs loading.quasi_static = false")
 
     def replace(self, **changes) -> "Scene":
         return dataclasses.replace(self, **changes)
@@ -291,6 +387,7 @@ class Scene:
         out = {"name": self.name, "description": self.description}
         for section in SECTIONS:
             out[section] = dataclasses.asdict(getattr(self, section))
+        out["mesh"]["parameters"] = self.mesh.arguments  # written as [mesh.parameters]
         out["boundaries"] = {n: dataclasses.asdict(s) for n, s in self.boundaries.items()}
         return out
 
@@ -325,6 +422,10 @@ def _coerce(value, hint, where: str):
         if not isinstance(value, str):
             raise SceneError(where, f"expected a string, got {value!r}")
         return value
+    if hint == MeshParameters:
+        if not isinstance(value, dict):
+            raise SceneError(where, f"expected a table of name = value, got {value!r}")
+        return tuple(value.items())  # MeshSpec checks the names and values
     if hint is tuple or origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise SceneError(where, f"expected a list, got {value!r}")
@@ -465,7 +566,7 @@ def dump_toml(data: dict, prefix: str = "") -> str:
     out = "\n".join(lines)
     for key, table in tables:
         name = f"{prefix}{key}"
-        body = dump_toml(table, prefix=f"{name}.")
+        body = dump_toml(table, prefix=f"{name}.") if table else ""  # e.g. no mesh.parameters
         has_scalars = any(not isinstance(v, dict) for v in table.values())
         header = f"[{name}]\n" if has_scalars or not table else ""
         out += ("\n\n" if out else "") + header + body

@@ -10,12 +10,14 @@ Any SNES type or line search is a PETSc option away (`--petsc`).
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 import time as timer
 from dataclasses import dataclass
 
 import dolfinx.fem.petsc
 import numpy as np
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from . import compat
@@ -60,11 +62,32 @@ class StepResult:
     seconds: float
     assembly_seconds: float
     return_map_seconds: float
+    norms: tuple = ()  # the residual norm at every iteration, the start's first
+
+    @property
+    def last_contraction(self) -> float:
+        """|F_k| / |F_k-1| of the step's last iteration (nan if it took none)."""
+        if len(self.norms) < 2 or self.norms[-2] == 0:
+            return float("nan")
+        return self.norms[-1] / self.norms[-2]
 
     @property
     def solve_seconds(self) -> float:
         """Linear solves (factorisations and back-solves) and SNES bookkeeping."""
         return max(0.0, self.seconds - self.assembly_seconds - self.return_map_seconds)
+
+
+def _combine(a: StepResult, b: StepResult) -> StepResult:
+    """Two solves of one step as one record (counts and times added, b's outcome)."""
+    return StepResult(converged=b.converged, reason=b.reason,
+                      iterations=a.iterations + b.iterations, residual=b.residual,
+                      linear_iterations=a.linear_iterations + b.linear_iterations,
+                      jacobian_assemblies=a.jacobian_assemblies + b.jacobian_assemblies,
+                      factorisations=a.factorisations + b.factorisations,
+                      seconds=a.seconds + b.seconds,
+                      assembly_seconds=a.assembly_seconds + b.assembly_seconds,
+                      return_map_seconds=a.return_map_seconds + b.return_map_seconds,
+                      norms=a.norms + b.norms)
 
 
 class _FactorisationCounter:
@@ -179,6 +202,11 @@ class StepSolver:
         self.snes.setMonitor(self._record_norm)
         self._norms: list[float] = []
         self._have_jacobian = False
+        self._predictor = None  # a KSP of its own for the tie predictor, made when needed
+        # The forms the callbacks assemble: the problem's, or during a continuation retry
+        # the same with the artificial viscosity term (compiled on first use).
+        self.residual_form, self.jacobian_form = problem.residual_form, problem.jacobian_form
+        self.continuing = False
 
     # --- callbacks -----------------------------------------------------------------------
     def _set_iterate(self, x):
@@ -194,8 +222,8 @@ class StepSolver:
         p = self.problem
         with np.errstate(all="ignore"):  # a diverging iterate is reported, not warned about
             p.before_residual()
-        dolfinx.fem.petsc.assemble_vector(b, p.residual_form)
-        compat.apply_lifting(b, [p.jacobian_form], [p.bcs], [x], -1.0)
+        dolfinx.fem.petsc.assemble_vector(b, self.residual_form)
+        compat.apply_lifting(b, [self.jacobian_form], [p.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         compat.set_bc(b, p.bcs, x, -1.0)
         self.assembly_seconds += timer.perf_counter() - start
@@ -205,7 +233,7 @@ class StepSolver:
 
     def _wants_jacobian(self) -> bool:
         mode, norms = self.spec.jacobian, self._norms
-        if mode == "newton" or not self._have_jacobian:
+        if mode == "newton" or not self._have_jacobian or self.continuing:
             return True
         if mode == "frozen":
             return len(norms) <= 1  # the step's first iteration: at (v^n, s^n)
@@ -229,23 +257,30 @@ class StepSolver:
             return
         self._have_jacobian = True
         P.zeroEntries()
-        dolfinx.fem.petsc.assemble_matrix(P, self.problem.jacobian_form, self.problem.bcs)
+        dolfinx.fem.petsc.assemble_matrix(P, self.jacobian_form, self.problem.bcs)
         P.assemble()
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start
 
+    def _fixed_dofs(self) -> np.ndarray:
+        owned = [bc.dof_indices() for bc in self.problem.bcs]
+        return np.unique(np.concatenate(
+            [dofs[:first_ghost] for dofs, first_ghost in owned] or [np.zeros(0, np.int32)]))
+
     # --- one step ------------------------------------------------------------------------
-    def solve(self) -> StepResult:
+    def solve(self, restart: bool = True) -> StepResult:
         """Solve the current step from the problem's predictor (v^n in dynamic scenes, the
-        paper's initial iterate)."""
+        paper's initial iterate), or with `restart = False` from the last solve's result."""
         p = self.problem
         start = timer.perf_counter()
         assemblies, factorisations = self.jacobian_assemblies, self.factorisations.count()
         assembly_start, return_map_start = self.assembly_seconds, p.return_map_seconds
         self._norms = []
-        compat.petsc_vec(p.v_n).copy(self.x)
-        self.x.scale(p.predictor_scale)
-        compat.set_bc(self.x, p.bcs)  # the iterate carries the step's prescribed values
+        if restart:
+            compat.petsc_vec(p.v_n).copy(self.x)
+            self.x.scale(p.predictor_scale)
+            compat.set_bc(self.x, p.bcs)  # the iterate carries the step's prescribed values
+            self._resolve_ties()
         self.snes.solve(None, self.x)
         reason = self.snes.getConvergedReason()
         residual = self.snes.getFunctionNorm()
@@ -268,9 +303,183 @@ class StepSolver:
                           factorisations=self.factorisations.count() - factorisations,
                           seconds=timer.perf_counter() - start,
                           assembly_seconds=self.assembly_seconds - assembly_start - return_map,
-                          return_map_seconds=return_map)
+                          return_map_seconds=return_map, norms=tuple(self._norms))
+
+    # The artificial viscosity's path, as mu_c = 10^-e E dt (E dt: the elastic stress per
+    # unit strain rate of one step): from e = 0 in steps of 2 (halved after a failed stage,
+    # down to 1/4), to e = 4 (mu_c = 5e2 Pa s for the default fill), then mu_c = 0.
+    CONTINUATION_START, CONTINUATION_STEP, CONTINUATION_LAST = 0.0, 2.0, 4.0
+    CONTINUATION_MIN_STEP = 0.25
+    CONTINUATION_MAX = 8.0  # the smallest viscosity tried before giving up, 1e-8 E dt
+
+    def starts_from_rest_on_unloaded_walls(self) -> bool:
+        """Whether the step's first iterate is at rest with most of the friction walls' nodes
+        at a tie (unloaded): the first step of a fill, of a body set down on a wall. A
+        discharge from a filled bin starts at rest too, on loaded walls (collective)."""
+        p = self.problem
+        compat.petsc_vec(p.v_n).copy(self.x)
+        self.x.scale(p.predictor_scale)
+        compat.set_bc(self.x, p.bcs)
+        if self.x.norm(PETSc.NormType.NORM_INFINITY) > 0:
+            return False
+        self._set_iterate(self.x)
+        counts = [wall.tie_counts() for wall in p.boundaries if hasattr(wall, "tie_counts")]
+        ties, nodes = sum(c[0] for c in counts), sum(c[1] for c in counts)
+        return nodes > 0 and ties > nodes / 2
+
+    def solve_with_continuation(self) -> StepResult:
+        """A step by homotopy in an artificial viscosity: the first step from rest onto
+        unloaded walls, and the retry of any step that Newton failed.
+
+        The residual gains `mu_c grad v : grad w` (all components, so that it also stiffens
+        the volumetric collapse of points at the cohesionless apex). With mu_c = E dt every
+        mechanism of the step (plastic flow, wall slip, a point leaving the apex) costs as
+        much as an elastic strain and Newton converges from the predictor; each stage
+        starts from the last converged one, with mu_c smaller by 10^CONTINUATION_STEP; a
+        stage that fails is retried from the last converged state with half the step in
+        the exponent. The last stage, mu_c = 0, solves the step's own equations, so the
+        converged state is the one Newton would have reached."""
+        p = self.problem
+        scale = p.scene.material.E * float(p.ctx.dt.value)
+        totals, result = None, None
+        self.continuing = True
+        self.residual_form, self.jacobian_form = p.continuation_forms()
+        # The matrix-free action knows nothing of the continuation term: the stages solve
+        # with the assembled Jacobian, which is assembled every iteration meanwhile.
+        self.snes.setJacobian(self._jacobian, self.A, self.A)
+        rtol, atol, stol, max_it = self.snes.getTolerances()
+        converged_x = None
+        exponent, step = self.CONTINUATION_START, self.CONTINUATION_STEP
+        last = self.CONTINUATION_LAST
+        accepted = None  # the exponent of the last converged stage
+        try:
+            while True:
+                final = exponent > last
+                p.continuation_viscosity.value = 0.0 if final else 10.0 ** -exponent * scale
+                if final:
+                    self.residual_form = p.residual_form
+                    self.jacobian_form = p.jacobian_form
+                # An intermediate stage only has to bring the next one into Newton's
+                # basin: three digits of its own residual; the last stage all of them.
+                self.snes.setTolerances(rtol=rtol if final else max(rtol, 1e-3))
+                if converged_x is not None:
+                    converged_x.copy(self.x)
+                result = self.solve(restart=totals is None)
+                totals = result if totals is None else _combine(totals, result)
+                if result.converged:
+                    if final:
+                        break
+                    accepted = exponent
+                    converged_x = converged_x or self.x.duplicate()
+                    self.x.copy(converged_x)
+                    exponent += step
+                    continue
+                if accepted is None:
+                    break  # the most viscous stage failed: nothing to continue from
+                if final:
+                    # The jump to mu_c = 0 failed: go on towards it first.
+                    if last >= self.CONTINUATION_MAX:
+                        break
+                    last = accepted + self.CONTINUATION_STEP
+                    self.residual_form, self.jacobian_form = p.continuation_forms()
+                else:
+                    step /= 2
+                    if step < self.CONTINUATION_MIN_STEP:
+                        break
+                exponent = accepted + step
+        finally:
+            self.snes.setTolerances(rtol=rtol, atol=atol, stol=stol, max_it=max_it)
+            self.snes.setJacobian(self._jacobian, self.operator, self.A)
+            self.continuing = False
+            p.continuation_viscosity.value = 0.0
+            self.residual_form, self.jacobian_form = p.residual_form, p.jacobian_form
+            if converged_x is not None:
+                converged_x.destroy()
+        return dataclasses.replace(totals, converged=result.converged, reason=result.reason,
+                                   residual=result.residual)
+
+    def _resolve_ties(self) -> None:
+        """Pick the friction branch at the walls' ties from an elastic predictor.
+
+        Where a wall is unloaded and at rest (the first step of a fill, a body set down on
+        a wall) the friction return has no derivative (boundaries.FrictionWall). One linear
+        solve from the step's first iterate with every tie on the stick branch (the
+        elastic predictor, as the bulk's return map is elastic at f = 0) shows which ties
+        the load makes slide and in which direction; Newton then starts from the same first
+        iterate with those branches. Costs one extra assembly and solve, in such steps only.
+        """
+        walls = [b for b in self.problem.boundaries if hasattr(b, "choose_tie_branches")]
+        self._set_iterate(self.x)
+        for wall in walls:
+            wall.mark_ties()
+            wall.choose_tie_branches(predicted=False)
+        # Only a step from rest onto unloaded walls needs it: elsewhere a tie is a node at
+        # the edge of the contact (a free surface's corner) whose stick branch is right.
+        if not self.starts_from_rest_on_unloaded_walls():
+            return
+        if self._predictor is None:
+            self._predictor = PETSc.KSP().create(self.problem.comm)
+            self._predictor.setOptionsPrefix(OPTIONS_PREFIX + "predictor_")
+            self._predictor.setType("preonly")
+            self._predictor.getPC().setType("lu")
+            self._predictor.getPC().setFactorSolverType("mumps")
+        residual, correction = self.b.duplicate(), self.x.duplicate()
+        try:
+            self._residual(self.snes, self.x, residual)
+            self._have_jacobian = False  # assemble at this iterate, in every mode
+            self._norms = []
+            self._jacobian(self.snes, self.x, self.A, self.A)
+            self._predictor.setOperators(self.A)
+            self._predictor.solve(residual, correction)
+            predicted = self.x.copy()
+            predicted.axpy(-1.0, correction)
+            if self._predictor.getConvergedReason() >= 0 and np.isfinite(predicted.norm()):
+                self._set_iterate(predicted)
+                for wall in walls:
+                    wall.choose_tie_branches(predicted=True)
+            predicted.destroy()
+        finally:
+            residual.destroy()
+            correction.destroy()
+            self._set_iterate(self.x)
+            self._have_jacobian = False  # SNES's first iteration assembles with the branches
+
+    def diagnose(self) -> str:
+        """Where the last iterate's residual sits: its share on each boundary's nodes and in
+        the interior, and the node that carries the most, with its coordinates (a line for
+        a failed step's message: what to change starts from where it fails)."""
+        p = self.problem
+        comm = p.comm
+        residual = self.b.duplicate()
+        self._residual(self.snes, self.x, residual)
+        owned = p.ctx.V.dofmap.index_map.size_local
+        nodal = residual.array_r.reshape(-1, 2)[:owned]
+        squared = np.einsum("ij,ij->i", nodal, nodal)
+        residual.destroy()
+        total = comm.allreduce(float(squared.sum()))
+        if not total > 0 or not math.isfinite(total):
+            return "the residual is not finite" if not math.isfinite(total) else ""
+        region = np.full(owned, "interior", dtype=object)
+        for boundary in p.boundaries:
+            nodes = boundary.owned_nodes()
+            region[nodes] = boundary.name
+        shares = {}
+        for name in [b.name for b in p.boundaries] + ["interior"]:
+            shares[name] = comm.allreduce(float(squared[region == name].sum())) / total
+        worst = int(np.argmax(squared)) if owned else 0
+        local = (float(squared[worst]) if owned else -1.0, comm.rank)
+        value, rank = comm.allreduce(local, op=MPI.MAXLOC)
+        where = p.ctx.V.tabulate_dof_coordinates()[worst] if comm.rank == rank else None
+        where = comm.bcast(None if where is None else (float(where[0]), float(where[1]),
+                                                        region[worst]), root=rank)
+        ranked = sorted(shares.items(), key=lambda item: -item[1])
+        parts = ", ".join(f"{name} {share:.0%}" for name, share in ranked if share >= 0.005)
+        return (f"residual by region: {parts}; largest at (x, y) = ({where[0]:.3g}, "
+                f"{where[1]:.3g}) m ({where[2]}, {math.sqrt(value):.2e} N)")
 
     def destroy(self):
+        if self._predictor is not None:
+            self._predictor.destroy()
         if self.operator is not self.A:
             self.operator.destroy()
         for obj in (self.snes, self.A, self.b, self.x):
@@ -339,12 +548,16 @@ def simulate(problem, on_output=None, log=print) -> RunRecord:
         1.0 * problem.ctx.dx)
     solver = StepSolver(problem, force_scale=max(full_weight, scene.material.E * 1e-6))
     history, start, t, step, retries = [], timer.perf_counter(), 0.0, 0, 0
+    continuation = False  # this step goes by continuation (see the retries below)
     pending_outputs = sorted(scene.output.times)
     try:
         while not stepper.finished(t):
             dt = stepper.propose(t, problem.convection_cfl_per_second())
             problem.set_time(t + dt, dt)
-            result = solver.solve()
+            # A step from rest onto unloaded walls (the stress-free state at the apex of a
+            # cohesionless cone, friction without a derivative) goes by continuation at once.
+            continuation = continuation or solver.starts_from_rest_on_unloaded_walls()
+            result = solver.solve_with_continuation() if continuation else solver.solve()
             row = {"step": step + 1, "time": t + dt, "dt": dt,
                    "converged": int(result.converged), "reason": result.reason,
                    "iterations": result.iterations, "residual": result.residual,
@@ -353,20 +566,37 @@ def simulate(problem, on_output=None, log=print) -> RunRecord:
                    "linear_iterations": result.linear_iterations,
                    "seconds": result.seconds, "assembly_seconds": result.assembly_seconds,
                    "solve_seconds": result.solve_seconds,
-                   "return_map_seconds": result.return_map_seconds}
+                   "return_map_seconds": result.return_map_seconds,
+                   "last_contraction": result.last_contraction,
+                   "continuation": int(continuation),
+                   "norms": result.norms}
             history.append(row)
             if not result.converged:
                 retries += 1
                 where = (f"step {step + 1} (t = {t + dt:.6g} s, dt = {dt:.3g} s) did not "
                          f"converge: {result.reason} after {result.iterations} iterations, "
                          f"residual {result.residual:.3e}")
+                # Quasi-static: the same step again by continuation first (a smaller step
+                # of a homogeneous problem, like the first step of a fill, is no easier);
+                # dynamic: half the step first (its predictor v^n gets closer), and
+                # continuation only at the floor. Continuation changes the path, not the
+                # answer.
+                at_floor = dt <= scene.time.dt_floor * (1 + 1e-9)
+                if not continuation and (scene.loading.quasi_static or at_floor):
+                    continuation = True
+                    log(f"{where}; retrying by continuation in an artificial viscosity")
+                    continue
+                continuation = continuation and scene.loading.quasi_static
                 if not stepper.rejected(dt):
+                    norms = ", ".join(f"{n:.2e}" for n in result.norms[-6:])
                     error = SolverError(f"{where}; dt reached its floor "
-                                        f"{scene.time.dt_floor:.3g} s after {retries} retries")
+                                        f"{scene.time.dt_floor:.3g} s after {retries} retries; "
+                                        f"{solver.diagnose()}; last residuals {norms}")
                     error.history, error.last_good_time = history, t
                     raise error
                 log(f"{where}; retrying with dt = {stepper.dt:.3g} s")
                 continue
+            continuation = False
             problem.commit()
             step, t = step + 1, t + dt
             stepper.accepted()

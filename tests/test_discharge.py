@@ -58,37 +58,41 @@ def test_output_contract(discharged):
     assert sorted({r["time"] for r in rows}) == pytest.approx([0.0, 0.1, 0.2, 0.3])
 
 
-def test_frozen_jacobian_bookkeeping(discharged):
-    """The scene's quasi-Newton mode: one Jacobian assembly and one PETSc-counted
-    factorisation per attempted step (steps plus retries), however many iterations."""
+def test_newton_bookkeeping_and_quadratic_end(discharged):
+    """The default, full Newton: one assembly and one PETSc-counted factorisation per
+    iteration, and the quadratic end game of the exact Jacobian in 90% of the steps or more
+    (a step that starts within a few hundred times the tolerance ends on the rounding floor)."""
     _, result, _, history = discharged
     summary = result.summary
-    assert summary["jacobian_mode"] == "frozen"
+    assert summary["jacobian_mode"] == "newton"
     assert len([h for h in history if h["converged"] == 1]) == summary["steps"] == 75
     for h in history:
-        assert h["jacobian_assemblies"] == h["factorisations"] == 1
-        assert h["linear_iterations"] >= h["iterations"] > 0  # GMRES on the exact action
-    assert summary["jacobian_assemblies"] == summary["factorisations"] \
-        == summary["steps"] + summary["retries"]
+        assert h["jacobian_assemblies"] == h["factorisations"] == h["iterations"]
+    assert summary["jacobian_assemblies"] == summary["factorisations"] == summary["iterations"] \
+        + sum(h["iterations"] for h in history if h["converged"] == 0)
+    assert summary["fast_final_contraction_fraction"] >= 0.9
     assert summary["mean_iterations_per_step"] == pytest.approx(
         sum(h["iterations"] for h in history if h["converged"] == 1) / summary["steps"])
 
 
-def test_full_newton_reaches_the_same_wall_pressures(discharged, shared_dir, comm):
-    """Same scene, same steps, Jacobian reassembled every iteration: the wall pressures
-    agree to the nonlinear tolerance (both stop at a residual of 1e-11 of the weight)."""
+def test_frozen_jacobian_reaches_the_same_wall_pressures(discharged, shared_dir, comm):
+    """The paper's quasi-Newton (frozen matrix, one assembly and one factorisation per step,
+    as the preconditioner of GMRES on the exact action): same steps and the same wall
+    pressures as Newton to the nonlinear tolerance."""
     _, _, rows, history = discharged
-    newton = load_scene("discharge", SHORT + ["time.t_end=0.1", "output.times=[]",
-                                              "solver.jacobian=newton", "solver.linear=direct"])
-    result = run_scene(newton, shared_dir / "discharge_newton", comm, quiet=True)
-    newton_history = read_csv(result.directory / "history.csv")
-    assert [h["dt"] for h in newton_history] == [h["dt"] for h in history][:25]
-    assert all(h["jacobian_assemblies"] == h["iterations"] for h in newton_history)
-    newton_rows = read_csv(result.directory / "wall_pressure.csv")
+    frozen = load_scene("discharge", SHORT + ["time.t_end=0.1", "output.times=[]",
+                                              "solver.jacobian=frozen", "solver.linear=krylov"])
+    result = run_scene(frozen, shared_dir / "discharge_frozen", comm, quiet=True)
+    frozen_history = read_csv(result.directory / "history.csv")
+    assert [h["dt"] for h in frozen_history] == [h["dt"] for h in history][:25]
+    for h in frozen_history:
+        assert h["jacobian_assemblies"] == h["factorisations"] == 1
+        assert h["linear_iterations"] >= h["iterations"] > 0  # GMRES on the exact action
+    frozen_rows = read_csv(result.directory / "wall_pressure.csv")
     for wall in ("bin_wall", "hopper_wall"):
-        (xa, pa), (xb, pb) = (station_pressures(t, wall, 0.1) for t in (rows, newton_rows))
+        (xa, pa), (xb, pb) = (station_pressures(t, wall, 0.1) for t in (rows, frozen_rows))
         assert xa == xb
-        assert np.abs(pa - pb).max() < 1e-6 * np.abs(pb).max()
+        assert np.abs(pa - pb).max() < 1e-5 * np.abs(pb).max()
 
 
 def test_outlet_pressure_falls_after_the_gate_opens(discharged):

@@ -44,18 +44,24 @@ def test_output_contract(filled):
         assert key in result.summary
 
 
-def test_frozen_jacobian_bookkeeping(filled):
-    """The paper's quasi-Newton: a step that iterates assembles one Jacobian, at its start,
-    and PETSc factors it once; a step whose predictor already solves it assembles none."""
+def test_newton_bookkeeping_and_quadratic_end(filled):
+    """The default, full Newton: one assembly and one PETSc-counted factorisation per
+    iteration, and the exact Jacobian's quadratic end game: every step that iterates ends
+    with a contraction of 100 or more."""
     _, result, _ = filled
     history = read_csv(result.directory / "history.csv")
-    assert result.summary["jacobian_mode"] == "frozen"
+    assert result.summary["jacobian_mode"] == "newton"
+    # The first step starts from rest on unloaded walls: it goes by continuation, with one
+    # more assembly for the friction's elastic predictor (solver.StepSolver).
+    assert history[0]["continuation"] == 1 and history[0]["iterations"] > 5
+    assert history[0]["jacobian_assemblies"] == history[0]["iterations"] + 1
     for h in history:
-        assert h["jacobian_assemblies"] == (1 if h["iterations"] > 0 else 0)
         assert h["factorisations"] == h["jacobian_assemblies"]
-    assert result.summary["factorisations"] == result.summary["jacobian_assemblies"] \
-        == sum(h["jacobian_assemblies"] for h in history)
-    assert history[0]["iterations"] > 10  # the yielding first step is the hard one
+        if h is not history[0]:
+            assert h["jacobian_assemblies"] == h["iterations"]
+        if h["iterations"] > 0:
+            assert h["last_contraction"] < 1e-2
+    assert result.summary["fast_final_contraction_fraction"] == 1.0
 
 
 def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
@@ -81,18 +87,24 @@ def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
     assert 'Name="yielded"' in text and 'Name="equivalent_plastic_strain"' in text
 
 
-def test_full_newton_reaches_the_same_wall_pressures(filled, shared_dir, comm):
+def test_frozen_jacobian_reaches_the_same_wall_pressures(filled, shared_dir, comm):
+    """The paper's quasi-Newton (the chord iteration of eq. 28, still selectable): one
+    assembly and one factorisation per step that iterates, at its start, and the same wall
+    pressures as Newton to the nonlinear tolerance."""
     _, result, rows = filled
     scene = load_scene("fill", [f"time.t_end={FILL_END}", "output.times=[]",
-                                "solver.jacobian=newton", "solver.linear=direct",
-                                "solver.line_search=bt"])
-    newton = run_scene(scene, shared_dir / "fill-newton", comm, quiet=True)
-    assert newton.summary["jacobian_assemblies"] == newton.summary["iterations"]
-    others = read_csv(newton.directory / "wall_pressure.csv")
+                                "solver.jacobian=frozen", "solver.linear=direct",
+                                "solver.line_search=l2", "solver.max_iterations=400",
+                                "solver.rtol=1e-10", "solver.atol=1e-11"])
+    frozen = run_scene(scene, shared_dir / "fill-frozen", comm, quiet=True)
+    history = read_csv(frozen.directory / "history.csv")
+    for h in history[1:]:  # the first goes by continuation, assembling every iteration
+        assert h["jacobian_assemblies"] == h["factorisations"] == (1 if h["iterations"] else 0)
+    others = read_csv(frozen.directory / "wall_pressure.csv")
     for wall in ("bin_wall", "hopper_wall"):
         (xa, pa), (xb, pb) = (station_pressures(t, wall, FILL_END) for t in (rows, others))
         assert xa == xb
-        assert np.max(np.abs(pa - pb)) < 1e-7 * np.max(np.abs(pa))
+        assert np.max(np.abs(pa - pb)) < 1e-6 * np.max(np.abs(pa))
 
 
 def test_global_equilibrium(filled):

@@ -1,11 +1,17 @@
 """The Jacobian the solver applies is the residual's derivative.
 
-On a flowing state (a coarse discharge a few steps after the gate opened: yielded points,
-sliding and sticking wall nodes, inertia and convection) and on the fill, the matrix-free
-action of `solver.linear = "krylov"` passes a Taylor test against the residual, and it
-equals dolfinx's assembled matrix of the same form applied to the same vector, Dirichlet
-rows (the fill's closed gate) included.
+Two operators are tested, each on a flowing state (a coarse discharge a few steps after the
+gate opened: yielded points on the plane, the edges and the apex, sliding and sticking wall
+nodes, inertia and convection) and on the fill (quasi-static, the closed gate's Dirichlet
+rows): the assembled matrix of full Newton (`solver.jacobian = "newton"`, the default) and
+the matrix-free action of `solver.linear = "krylov"`. Both pass a Taylor test against the
+residual (remainder O(eps^2)); the one documented exception is the quasi-static Newton
+matrix at apex points, where the return map's derivative is zero and the matrix carries a
+small elastic floor instead (forms.MohrCoulombMaterial.TANGENT_FLOOR): that test switches the
+floor's indicator off to show that nothing else differs.
 """
+import dataclasses
+
 import dolfinx.fem
 import dolfinx.fem.petsc
 import numpy as np
@@ -17,22 +23,34 @@ from hopper_fenicsx.solver import StepSolver
 
 pytestmark = pytest.mark.parallel
 
-COARSE = ["geometry.mesh_size=0.1", "solver.linear=krylov", "output.xdmf=false",
-          "output.figures=false"]
+COARSE = ["geometry.mesh_size=0.1", "output.xdmf=false", "output.figures=false"]
 
 
 @pytest.fixture(scope="module", params=["discharge", "fill"])
-def step_solver(request, shared_dir, comm):
-    """A solver set up for the step after the scene's last one, from its committed state."""
+def committed(request, shared_dir, comm):
+    """A problem set up for the step after the scene's last one, from its committed state."""
     extra = ["time.t_end=0.01", "output.times=[]"] if request.param == "discharge" else \
         ["time.t_end=0.3", "output.times=[]"]
     scene = load_scene(request.param, COARSE + extra)
     problem = run_scene(scene, shared_dir / request.param, comm, quiet=True).problem
     dt = scene.time.dt
     problem.set_time(float(problem.ctx.time.value) + dt, dt)
+    return problem
+
+
+@pytest.fixture(params=["newton", "krylov"])
+def step_solver(request, committed):
+    """The solver of either operator on the committed problem. "newton": the operator is
+    the assembled matrix; "krylov" (frozen matrix as preconditioner): the exact action."""
+    problem = committed
+    spec = problem.scene.solver
+    mode = {"newton": dict(jacobian="newton", linear="direct"),
+            "krylov": dict(jacobian="frozen", linear="krylov")}[request.param]
+    problem.scene = problem.scene.replace(solver=dataclasses.replace(spec, **mode))
     solver = StepSolver(problem, force_scale=problem.weight())
     yield problem, solver
     solver.destroy()
+    problem.scene = problem.scene.replace(solver=spec)
 
 
 def smooth_field(problem, scale: float):
@@ -67,17 +85,15 @@ def jacobian_at(solver, x):
     solver._jacobian(solver.snes, x, solver.operator, solver.A)
 
 
-def test_action_is_the_derivative_of_the_residual(step_solver):
-    problem, solver = step_solver
-    x, speed = state(problem, solver)
-    w = smooth_field(problem, speed)
+def taylor_remainders(solver, x, w):
+    """|F(x + eps w) - F(x) - eps J w| / |F(x + eps w) - F(x)| for eps = 6.25e-5 / 4^k."""
     f0 = residual(solver, x)
     jacobian_at(solver, x)
     jw = x.duplicate()
     solver.operator.mult(w, jw)
     # Small enough that no point crosses a yield-surface edge or a stick/slip switch.
-    remainders, steps = [], [6.25e-5 / 4 ** k for k in range(4)]
-    for eps in steps:
+    remainders = []
+    for eps in [6.25e-5 / 4 ** k for k in range(4)]:
         shifted = x.copy()
         shifted.axpy(eps, w)
         r = residual(solver, shifted)
@@ -85,17 +101,88 @@ def test_action_is_the_derivative_of_the_residual(step_solver):
         first_order = r.norm()
         r.axpy(-eps, jw)
         remainders.append(r.norm() / first_order)  # relative to the first-order change
-    remainders = np.array(remainders)
+    return np.array(remainders)
+
+
+def composition(problem, comm):
+    """Global counts of the iterate's return-map regions and of sliding/stuck wall nodes."""
+    from hopper_fenicsx import material
+    region = problem.material._result.region
+    counts = {name: comm.allreduce(int(np.sum(region == code))) for name, code in
+              (("elastic", material.ELASTIC), ("plane", material.PLANE),
+               ("edge", material.EDGE_COMPRESSION), ("apex", material.APEX))}
+    counts["edge"] += comm.allreduce(int(np.sum(region == material.EDGE_EXTENSION)))
+    walls = [b for b in problem.boundaries if hasattr(b, "_nodal_return")]
+    slipping = np.concatenate([b._nodal_return()[1] for b in walls])
+    counts["sliding"] = comm.allreduce(int(slipping.sum()))
+    counts["stuck"] = comm.allreduce(int((~slipping).sum()))
+    return counts
+
+
+def test_jacobian_is_the_derivative_of_the_residual(step_solver, comm):
+    problem, solver = step_solver
+    x, speed = state(problem, solver)
+    w = smooth_field(problem, speed)
+    quasi_static_matrix = problem.scene.loading.quasi_static and not solver.krylov
+    if quasi_static_matrix:
+        # The documented exception: switch the apex floor's indicator off after the
+        # tangent update, so that the matrix is the exact derivative everywhere else.
+        material = problem.material
+        update = material.update_tangent
+
+        def without_floor():
+            update()
+            material.apex.x.array[:] = 0.0
+        material.update_tangent = without_floor
+    try:
+        remainders = taylor_remainders(solver, x, w)
+    finally:
+        if quasi_static_matrix:
+            del material.update_tangent
+    counts = composition(problem, comm)
+    # The state exercises the branches: elastic, the plane of the yield surface, the apex
+    # (the outlet and the free surface of the discharge), and both friction branches. (The
+    # edges, a set of measure zero in plane strain, are Taylor-tested point by point in
+    # test_material.py.)
+    assert counts["plane"] > 0 and counts["elastic"] > 0 and counts["sliding"] > 0 \
+        and counts["stuck"] > 0, counts
+    if problem.scene.name == "discharge":
+        assert counts["apex"] > 0, counts
     # The exact derivative: the relative remainder falls like eps (its absolute value like
-    # eps^2), a factor 4 for each factor 4 in eps; the frozen, elastic or floored tangent
-    # leaves it flat (measured: 7e-6 at every eps with the floor of the factorised matrix).
+    # eps^2), a factor 4 for each factor 4 in eps; a frozen, elastic or floored tangent
+    # leaves it flat (measured: 4e-6 at every eps with the apex floor in the discharge).
     rates = np.log(remainders[:-1] / remainders[1:]) / np.log(4)
-    assert remainders[-1] < 1e-7
-    assert rates.min() > 0.8
+    assert remainders[-1] < 1e-7, remainders
+    assert rates.min() > 0.8, rates
+
+
+def test_apex_floor_is_the_only_inexactness_of_the_quasi_static_matrix(committed, comm):
+    """With the floor in, the fill's Newton matrix misses the derivative by the floor's
+    stiffness at the apex points (a flat remainder), which is why the test above takes it
+    out; a dynamic scene's matrix has no floor at all."""
+    problem = committed
+    spec = problem.scene.solver
+    problem.scene = problem.scene.replace(
+        solver=dataclasses.replace(spec, jacobian="newton", linear="direct"))
+    solver = StepSolver(problem, force_scale=problem.weight())
+    try:
+        x, speed = state(problem, solver)
+        remainders = taylor_remainders(solver, x, smooth_field(problem, speed))
+        apex = composition(problem, comm)["apex"]
+    finally:
+        solver.destroy()
+        problem.scene = problem.scene.replace(solver=spec)
+    if problem.scene.loading.quasi_static and apex > 0:
+        assert remainders[-1] > 1e-6  # flat: the floor's own contribution
+    else:
+        assert problem.material.floor == 0.0 or apex == 0
+        assert remainders[-1] < 1e-7
 
 
 def test_action_equals_the_assembled_matrix(step_solver):
     problem, solver = step_solver
+    if not solver.krylov:
+        pytest.skip("the matrix-free action exists in the krylov mode")
     x, speed = state(problem, solver)
     residual(solver, x)
     jacobian_at(solver, x)

@@ -28,6 +28,11 @@ BAD_OVERRIDES = [
     ('boundaries.outlet.kind="glue"', "boundaries.outlet.kind"),
     ('mesh.file="no/such/mesh.msh"', "mesh.file"),
     ("solver.degree=3", "solver.degree"),
+    ('boundaries.top.pressure="__import__(1)"', "boundaries.top.pressure"),
+    ('boundaries.top.pressure="1e4 * z"', "boundaries.top.pressure"),
+    ('boundaries.top.vector=[0, "open(1)"]', "boundaries.top.vector"),
+    ('boundaries.bin_wall.normal_velocity="0.1 * x"', "boundaries.bin_wall.normal_velocity"),
+    ('boundaries.bin_wall.normal_velocity="t.real"', "boundaries.bin_wall.normal_velocity"),
 ]
 
 
