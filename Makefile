@@ -12,7 +12,6 @@ export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 export MPLBACKEND := Agg
 DEBIAN13_ENV := ../shared/tools/debian13-env
-export DEBIAN13_MIRROR ?= http://deb.debian.org/debian
 
 .PHONY: deps demo test test-serial test-parallel test-debian13 meshes benchmark
 

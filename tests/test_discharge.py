@@ -136,7 +136,8 @@ def test_inflow_equals_outflow_once_settled(discharged):
 
 def test_absurd_step_fails_cleanly(tmp_path, run_cli, comm):
     """Steps of 1 s with 5 iterations cannot converge: the run halves dt down to its floor,
-    records every attempt, exits 1 naming the step, and keeps the output so far."""
+    records every attempt, exits 1 naming the step and where its residual sits, and keeps
+    the output so far."""
     if comm.size > 1:
         pytest.skip("runs its own processes")
     out = tmp_path / "absurd"
@@ -146,10 +147,13 @@ def test_absurd_step_fails_cleanly(tmp_path, run_cli, comm):
     assert status == 1
     message = stderr.strip().splitlines()[-1]
     assert message.startswith("error: step 1 (t = ") and "dt reached its floor" in message
+    assert "residual by region: " in message and "largest at (x, y) = (" in message
     assert not out.exists()
     failed = out.with_name("absurd.failed")
     history = read_csv(failed / "history.csv")
-    assert [h["dt"] for h in history] == [1.0, 0.5, 0.25]
+    # Halved to the floor, where the last resort is the same step by continuation.
+    assert [h["dt"] for h in history] == [1.0, 0.5, 0.25, 0.25]
+    assert [h["continuation"] for h in history] == [0, 0, 0, 1]
     assert all(h["converged"] == 0 for h in history)
     rows = read_csv(failed / "wall_pressure.csv")  # the filled state, readable
     assert {r["time"] for r in rows} == {0.0} and len(rows) > 50

@@ -42,7 +42,7 @@ def l2_error(n: int, degree: int, terms: str) -> float:
     material = MaterialSpec(E=5e7, nu=0.3)
     dt = dolfinx.fem.Constant(mesh, PETSc.ScalarType(0.01))
     ctx = forms.FormContext(mesh=mesh, facet_tags=None, boundary_ids={},
-                            velocity_degree=degree, V=V, Q=Q, v=v, v_n=v_n, u=v,
+                            velocity_degree=degree, V=V, Q=Q, v=v, v_n=v_n,
                             stress_n=stress_n, dt=dt, inverse_dt=dolfinx.fem.Constant(
                                 mesh, PETSc.ScalarType(100.0)),
                             time=dt, gravity=None, E=material.E)
