@@ -293,10 +293,6 @@ class FrictionWall(SlipWall):
         floor = TIE_FLOOR * self.ctx.E ** 2
         return (np.einsum("ij,ij->i", trial, trial) <= floor) & (limit ** 2 <= floor)
 
-    def has_ties(self) -> bool:
-        """Whether any wall node (on any rank) is at a tie at the current iterate."""
-        return self.ctx.mesh.comm.allreduce(bool(self._tie_mask().any()))
-
     def tie_counts(self) -> tuple[int, int]:
         """(wall nodes at a tie at the current iterate, wall nodes), over all ranks."""
         comm = self.ctx.mesh.comm

@@ -262,11 +262,6 @@ class StepSolver:
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start
 
-    def _fixed_dofs(self) -> np.ndarray:
-        owned = [bc.dof_indices() for bc in self.problem.bcs]
-        return np.unique(np.concatenate(
-            [dofs[:first_ghost] for dofs, first_ghost in owned] or [np.zeros(0, np.int32)]))
-
     # --- one step ------------------------------------------------------------------------
     def solve(self, restart: bool = True) -> StepResult:
         """Solve the current step from the problem's predictor (v^n in dynamic scenes, the
