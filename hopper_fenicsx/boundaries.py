@@ -155,6 +155,10 @@ class SlipWall(Boundary):
         # g n at the wall nodes (zero elsewhere): the accumulated normal displacement g
         # times the wall's nodal normal, so that g n . n_facet = g on the wall's facets.
         self.normal_gap = dolfinx.fem.Function(ctx.V, name=f"{name}_normal_gap")
+        # The wall's prescribed speed along its outward normal (0 for a symmetry line),
+        # parsed once: the residual's UFL and every commit read it.
+        self.wall_speed = constant_or_parse(getattr(spec, "normal_velocity", 0.0), ("t",),
+                                            f"boundaries.{name}.normal_velocity")
 
     def _nodal_normal(self):
         """The wall's unit normal at its own nodes (zero elsewhere), from its facets only."""
@@ -178,17 +182,12 @@ class SlipWall(Boundary):
         normal.x.scatter_forward()
         return normal
 
-    def _wall_speed(self):
-        """The wall's prescribed speed along its outward normal (0 for a symmetry line)."""
-        value = getattr(self.spec, "normal_velocity", 0.0)
-        return constant_or_parse(value, ("t",), f"boundaries.{self.name}.normal_velocity")
-
     def normal_pressure(self):
         """p_n at the quadrature points, compressive positive: the penalty on the normal
         gap after the step, g + dt (v.n - v_w)."""
         ctx = self.ctx
         penetration_rate = ufl.dot(ctx.v, ctx.normal)
-        speed = self._wall_speed()
+        speed = self.wall_speed
         if not (speed.is_constant and speed.value() == 0.0):
             penetration_rate = penetration_rate - speed.ufl(t=ctx.time)
         return self.stiffness * (ufl.dot(self.normal_gap, ctx.normal)
@@ -226,7 +225,7 @@ class SlipWall(Boundary):
         n = self._nodal(self.nodal_normal)
         v = self._nodal(self.ctx.v)
         dt = float(self.ctx.dt.value)
-        speed = float(self._wall_speed().numpy(t=float(self.ctx.time.value)))
+        speed = float(self.wall_speed.numpy(t=float(self.ctx.time.value)))
         values = self.normal_gap.x.array.reshape(-1, 2)
         gap = np.einsum("ij,ij->i", values[self.nodes], n) \
             + dt * (np.einsum("ij,ij->i", v, n) - speed)
@@ -333,7 +332,7 @@ class FrictionWall(SlipWall):
         stiffness = float(self.stiffness.value)
         dt = float(ctx.dt.value)
         gap, v = self._nodal(self.normal_gap), self._nodal(ctx.v)
-        speed = float(self._wall_speed().numpy(t=float(ctx.time.value)))
+        speed = float(self.wall_speed.numpy(t=float(ctx.time.value)))
         p_n = stiffness * (np.einsum("ij,ij->i", gap + dt * v, n) - dt * speed)
 
         def tangential(a):
