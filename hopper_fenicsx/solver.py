@@ -272,9 +272,7 @@ class StepSolver:
         assembly_start, return_map_start = self.assembly_seconds, p.return_map_seconds
         self._norms = []
         if restart:
-            compat.petsc_vec(p.v_n).copy(self.x)
-            self.x.scale(p.predictor_scale)
-            compat.set_bc(self.x, p.bcs)  # the iterate carries the step's prescribed values
+            self._first_iterate(self.x)
             self._resolve_ties()
         self.snes.solve(None, self.x)
         reason = self.snes.getConvergedReason()
@@ -307,17 +305,25 @@ class StepSolver:
     CONTINUATION_MIN_STEP = 0.25
     CONTINUATION_MAX = 8.0  # the smallest viscosity tried before giving up, 1e-8 E dt
 
+    def _first_iterate(self, x) -> None:
+        """The step's first iterate (the problem's predictor) with the step's prescribed
+        values on the Dirichlet dofs."""
+        self.problem.predictor(x)
+        compat.set_bc(x, self.problem.bcs)
+
     def starts_from_rest_on_unloaded_walls(self) -> bool:
         """Whether the step's first iterate is at rest with most of the friction walls' nodes
         at a tie (unloaded): the first step of a fill, of a body set down on a wall. A
         discharge from a filled bin starts at rest too, on loaded walls (collective)."""
         p = self.problem
-        compat.petsc_vec(p.v_n).copy(self.x)
-        self.x.scale(p.predictor_scale)
-        compat.set_bc(self.x, p.bcs)
-        if self.x.norm(PETSc.NormType.NORM_INFINITY) > 0:
-            return False
-        self._set_iterate(self.x)
+        first = self.x.duplicate()
+        try:
+            self._first_iterate(first)
+            if first.norm(PETSc.NormType.NORM_INFINITY) > 0:
+                return False
+            self._set_iterate(first)
+        finally:
+            first.destroy()
         counts = [wall.tie_counts() for wall in p.boundaries if hasattr(wall, "tie_counts")]
         ties, nodes = sum(c[0] for c in counts), sum(c[1] for c in counts)
         return nodes > 0 and ties > nodes / 2
