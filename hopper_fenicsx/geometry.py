@@ -315,6 +315,51 @@ def write_msh(geom: BinHopper, path, verbose: bool = False) -> Path:
     return path
 
 
+def write_polygon_msh(vertices, edges, size: float, path) -> Path:
+    """Mesh a simple polygon (a scene's mesh.polygon) with cells of about `size` and write
+    it to `path`: the surface is the physical group "body", edge i (vertex i to i + 1) the
+    line group edges[i] (edges with one name form one group). gmsh stays non-interactive
+    and quiet; its session is the caller's if it has one."""
+    gmsh = _gmsh()
+    path = Path(path)
+    owns = not _gmsh_initialized()
+    if owns:
+        gmsh.initialize(readConfigFiles=False)
+    try:
+        terminal = gmsh.option.getNumber("General.Terminal")
+        gmsh.option.setNumber("General.Terminal", 0)
+        caller_model = gmsh.model.getCurrent()
+        gmsh.model.add(path.stem)
+        geo = gmsh.model.geo
+        points = [geo.addPoint(float(x), float(y), 0.0, float(size)) for x, y in vertices]
+        n = len(points)
+        lines = [geo.addLine(points[i], points[(i + 1) % n]) for i in range(n)]
+        surface = geo.addPlaneSurface([geo.addCurveLoop(lines)])
+        geo.synchronize()
+        gmsh.model.addPhysicalGroup(2, [surface], 1)
+        gmsh.model.setPhysicalName(2, 1, "body")
+        for tag, name in enumerate(dict.fromkeys(edges), start=1):
+            gmsh.model.addPhysicalGroup(1, [line for line, e in zip(lines, edges) if e == name],
+                                        tag)
+            gmsh.model.setPhysicalName(1, tag, name)
+        for key, value in {"Mesh.Algorithm": 6, "Mesh.RandomSeed": 1, "General.NumThreads": 1,
+                           "Mesh.SaveAll": 0, "Mesh.ElementOrder": 1}.items():
+            gmsh.option.setNumber(key, value)
+        gmsh.model.mesh.generate(2)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+        gmsh.option.setNumber("Mesh.Binary", 0)
+        gmsh.write(str(path))
+        gmsh.model.remove()
+        if caller_model and caller_model in gmsh.model.list():
+            gmsh.model.setCurrent(caller_model)
+        gmsh.option.setNumber("General.Terminal", terminal)
+    finally:
+        if owns:
+            gmsh.finalize()
+    return path
+
+
 def physical_names(path) -> dict[str, tuple[int, int]]:
     """Physical names of an ASCII .msh file -> (dim, tag), from `$PhysicalNames`.
 

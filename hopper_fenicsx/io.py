@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import csv
 import json
+import os
 import shutil
 from pathlib import Path
 
@@ -16,6 +17,7 @@ import numpy as np
 import ufl
 
 from . import compat, forms
+from .errors import SceneError
 from .references import janssen_pressure
 
 WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip",
@@ -46,27 +48,89 @@ def residual_rows(history: list[dict]) -> list[dict]:
     return rows
 
 
+MARKER = ".hopper-fenicsx-output"  # in every folder this program makes, and only there
+
+
+def _ours(path: Path) -> bool:
+    """Whether `path` is a folder this program made (it holds the marker file)."""
+    return path.is_dir() and not path.is_symlink() and (path / MARKER).is_file()
+
+
+def _may_replace(path: Path) -> bool:
+    """Nothing there, an empty folder, or a folder of ours: replacing it loses no user data."""
+    if not os.path.lexists(path):
+        return True
+    if path.is_symlink() or not path.is_dir():
+        return False
+    return _ours(path) or not any(path.iterdir())
+
+
+def _remove(path: Path) -> None:
+    """Remove a folder of ours (or an empty one); anything else is left alone."""
+    if _ours(path):
+        shutil.rmtree(path)
+    elif path.is_dir() and not path.is_symlink() and not any(path.iterdir()):
+        path.rmdir()
+
+
 class StagedDirectory:
-    """DIR.partial while running; DIR on success (replacing the old one); DIR.failed else."""
+    """DIR.partial while running; DIR on success (replacing the old one); DIR.failed else.
+
+    Only folders that carry this program's marker file (or empty ones) are ever replaced or
+    deleted. Anything else in the way (a user's folder or file at DIR, DIR.partial,
+    DIR.failed or DIR.old) is a SceneError on `-o` before anything is written.
+    """
 
     def __init__(self, target: Path, comm):
-        self.target, self.comm = Path(target), comm
-        self.path = self.target.with_name(self.target.name + ".partial")
+        self.comm = comm
+        error = None
         if comm.rank == 0:
-            if self.path.exists():
-                shutil.rmtree(self.path)
-            (self.path / "figures").mkdir(parents=True)
+            try:
+                self.target = self.check(Path(target))
+                self.path = self._sibling("partial")
+                _remove(self.path)
+                (self.path / "figures").mkdir(parents=True)
+                (self.path / MARKER).write_text("made by hopper-fenicsx: safe to replace\n")
+            except SceneError as err:
+                error = err
+            except OSError as err:
+                error = SceneError("-o", f"cannot make the output folder next to {target}: "
+                                   f"{err.strerror or err}")
+        error = comm.bcast(error, root=0)
+        if error is not None:
+            raise error
+        self.target = Path(comm.bcast(str(self.target) if comm.rank == 0 else None, root=0))
+        self.path = self._sibling("partial")
         comm.Barrier()
+
+    @staticmethod
+    def check(target: Path) -> Path:
+        """The absolute output folder, if every path this run may replace is replaceable."""
+        target = Path(os.path.abspath(target))
+        if target.parent == target:
+            raise SceneError("-o", f"{target} is a file system root, not an output folder")
+        for path in [target] + [target.with_name(f"{target.name}.{s}")
+                                for s in ("partial", "failed", "old")]:
+            if not _may_replace(path):
+                what = "file" if os.path.lexists(path) and not path.is_dir() else "folder"
+                raise SceneError("-o", f"{path} is a {what} this program did not make; it is "
+                                 "never replaced: choose another output folder or move it")
+        if os.path.lexists(target.parent) and not target.parent.is_dir():
+            raise SceneError("-o", f"{target.parent} is not a folder")
+        return target
+
+    def _sibling(self, suffix: str) -> Path:
+        return self.target.with_name(f"{self.target.name}.{suffix}")
 
     def succeed(self) -> Path:
         self.comm.Barrier()
         if self.comm.rank == 0:
-            old = self.target.with_name(self.target.name + ".old")
-            if self.target.exists():
+            old = self._sibling("old")
+            _remove(old)
+            if os.path.lexists(self.target):
                 self.target.rename(old)
             self.path.rename(self.target)
-            if old.exists():
-                shutil.rmtree(old)
+            _remove(old)
         self.comm.Barrier()
         return self.target
 
@@ -75,16 +139,19 @@ class StagedDirectory:
         error found only once the mesh is read), so there is nothing to keep."""
         self.comm.Barrier()
         if self.comm.rank == 0:
-            shutil.rmtree(self.path)
+            _remove(self.path)
         self.comm.Barrier()
 
     def fail(self) -> Path:
-        failed = self.target.with_name(self.target.name + ".failed")
+        failed = self._sibling("failed")
         self.comm.Barrier()
         if self.comm.rank == 0:
-            if failed.exists():
-                shutil.rmtree(failed)
-            self.path.rename(failed)
+            _remove(failed)
+            if os.path.lexists(failed):  # a user's folder appeared meanwhile: keep ours
+                failed = self.path
+            else:
+                self.path.rename(failed)
+        failed = Path(self.comm.bcast(str(failed) if self.comm.rank == 0 else None, root=0))
         self.comm.Barrier()
         return failed
 

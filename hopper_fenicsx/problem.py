@@ -22,7 +22,7 @@ from petsc4py import PETSc
 from . import compat, forms
 from .boundaries import make_boundary
 from .errors import SceneError
-from .geometry import physical_names, write_msh
+from .geometry import physical_names, write_msh, write_polygon_msh
 
 
 def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
@@ -33,7 +33,9 @@ def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
             raise SceneError("mesh.file", f"no mesh file {path}")
         return path
     target = Path(workdir or tempfile.mkdtemp(prefix="hopper-mesh-")) / "mesh.msh"
-    if scene.mesh.script:
+    if scene.mesh.polygon:
+        write_polygon_msh(scene.mesh.polygon, scene.mesh.edges, scene.mesh.size, target)
+    elif scene.mesh.script:
         _mesh_from_script(Path(scene.base_dir) / scene.mesh.script, target,
                           scene.mesh.arguments)
     else:
@@ -224,6 +226,14 @@ class Problem:
         start = time.perf_counter()
         self.material.begin_step()
         self.return_map_seconds += time.perf_counter() - start
+
+    def predictor(self, x) -> None:
+        """Write the step's first iterate into the PETSc vector x (its owned entries): v^n
+        scaled by `predictor_scale` (see set_time). A linear extrapolation from v^n and
+        v^{n-1} was measured on the discharge: no retry less at dt = 0.005, one less at 0.01
+        and 0.02, but 4.82 iterations a step instead of 4.53 at the default dt = 0.002."""
+        owned = len(x.array_r)
+        x.array_w[:] = self.predictor_scale * self.v_n.x.array[:owned]
 
     def before_residual(self) -> None:
         """Constitutive update on the current iterate (the trial state)."""

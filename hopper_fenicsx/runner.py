@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -62,7 +63,7 @@ def _preceding_scene(scene: Scene) -> Scene | None:
     path = Path(name)
     if path.suffix == ".toml" and not path.is_absolute():
         name = str(Path(scene.base_dir) / path)
-    first = load_scene(name)
+    first = load_scene(name, allow_script=True)  # its mesh is replaced: nothing runs
     if first.initial.from_scene:
         raise SceneError("initial.from_scene", f"'{name}' itself starts from another scene; "
                          "chain at most one preceding scene")
@@ -96,9 +97,19 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
     Raises SceneError before anything is written, SolverError (after keeping the partial
     output as DIRECTORY.failed) if a step does not converge.
     """
+    mesh_file = validate(scene, comm)
+    try:
+        return _run(scene, directory, comm, quiet, mesh_file)
+    finally:
+        # A mesh made for this run (not a stored or user file) goes with it.
+        if comm.rank == 0 and scene.mesh_path() is None and \
+                mesh_file.parent.name.startswith("hopper-mesh-"):
+            shutil.rmtree(mesh_file.parent, ignore_errors=True)
+
+
+def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
-    mesh_file = validate(scene, comm)
     preceding = _preceding_scene(scene)  # a bad one fails before any output exists
     staged = io.StagedDirectory(Path(directory), comm)
     out = staged.path
@@ -218,6 +229,8 @@ def main(argv=None) -> int:
     parser.add_argument("--petsc", default=None,
                         help='extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"')
     parser.add_argument("-q", "--quiet", action="store_true")
+    parser.add_argument("--allow-script", action="store_true",
+                        help="trust the scene's mesh.script (Python) and run it")
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
 
@@ -228,7 +241,7 @@ def main(argv=None) -> int:
 
     try:
         overrides = list(args.overrides)
-        scene = load_scene(args.scene, overrides)
+        scene = load_scene(args.scene, overrides, allow_script=args.allow_script)
         if args.petsc is not None:
             petsc = f"{scene.solver.petsc} {args.petsc}".strip()
             scene = scene.replace(solver=dataclasses.replace(scene.solver, petsc=petsc))

@@ -8,10 +8,13 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 import tomllib
 import typing
 from dataclasses import dataclass, field
 from pathlib import Path
+
+import numpy as np
 
 from .errors import SceneError
 from .expressions import constant_or_parse
@@ -28,6 +31,68 @@ def _require(condition: bool, field_name: str, message: str) -> None:
         raise SceneError(field_name, message)
 
 
+def _polygon_vertices(polygon) -> tuple:
+    """[[x, y], ...] with numbers or constant expressions -> ((x, y), ...) of floats."""
+    _require(isinstance(polygon, (list, tuple)) and len(polygon) >= 3, "mesh.polygon",
+             "expected a list of at least 3 vertices [x, y]")
+    vertices = []
+    for i, vertex in enumerate(polygon):
+        where = f"mesh.polygon[{i}]"
+        _require(isinstance(vertex, (list, tuple)) and len(vertex) == 2, where,
+                 f"expected a vertex [x, y], got {vertex!r}")
+        point = []
+        for value in vertex:
+            _require(not isinstance(value, bool), where, f"expected a number, got {value!r}")
+            expression = constant_or_parse(value, (), where)  # SceneError if not constant
+            number = float(expression.value())
+            _require(math.isfinite(number), where, f"expected a finite number, got {value!r}")
+            point.append(number)
+        vertices.append(tuple(point))
+    return tuple(vertices)
+
+
+def _check_polygon(vertices, edges, size) -> None:
+    """A simple polygon, counter-clockwise or not, with one valid name per edge."""
+    n = len(vertices)
+    _require(isinstance(edges, (list, tuple)) and len(edges) == n, "mesh.edges",
+             f"expected one boundary name per polygon edge ({n}), got {edges!r}")
+    for name in edges:
+        _require(isinstance(name, str) and bool(_NAME.fullmatch(name)), "mesh.edges",
+                 f"an edge name is letters, digits, '-', '_' (got {name!r})")
+    points = np.asarray(vertices)
+    span = float(np.ptp(points, axis=0).max())
+    _require(span > 0, "mesh.polygon", "the vertices are all at one point")
+    lengths = np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1)
+    _require(bool(np.all(lengths > 1e-9 * span)), "mesh.polygon", "two consecutive vertices coincide")
+    x, y = points[:, 0], points[:, 1]
+    area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
+    _require(abs(area) > 1e-9 * span ** 2, "mesh.polygon", "the polygon encloses no area")
+    for i in range(n):  # no two non-adjacent edges cross
+        for j in range(i + 2, n):
+            if (j + 1) % n == i:
+                continue
+            if _segments_cross(points[i], points[(i + 1) % n], points[j], points[(j + 1) % n]):
+                raise SceneError("mesh.polygon", f"edges {i} and {j} cross: the polygon "
+                                 "must be simple")
+    _require(isinstance(size, (int, float)) and 0 < size, "mesh.size",
+             f"a polygon needs a cell size > 0, got {size!r}")
+    cells = 2.3 * abs(area) / size ** 2  # about 2.3 triangles per size^2 (Frontal-Delaunay)
+    _require(cells <= MAX_CELLS, "mesh.size", f"{size} m would make about {cells:.2g} cells "
+             f"(limit {MAX_CELLS:.0e})")
+
+
+def _segments_cross(a, b, c, d) -> bool:
+    def side(p, q, r):
+        return (q[0] - p[0]) * (r[1] - p[1]) - (q[1] - p[1]) * (r[0] - p[0])
+    d1, d2, d3, d4 = side(c, d, a), side(c, d, b), side(a, b, c), side(a, b, d)
+    return ((d1 > 0) != (d2 > 0)) and ((d3 > 0) != (d4 > 0)) and 0 not in (d1, d2, d3, d4)
+
+
+_NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
+_SCENE_NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
+MAX_CELLS = 2e6  # a mesh beyond this does not fit the machines the project targets
+
+
 # A [mesh.parameters] table: (name, value) pairs, sorted by name, so that the frozen spec
 # holds no mutable dict and two scenes with the same table compare equal.
 MeshParameters = tuple[tuple[str, typing.Union[int, float, str]], ...]
@@ -35,16 +100,32 @@ MeshParameters = tuple[tuple[str, typing.Union[int, float, str]], ...]
 
 @dataclass(frozen=True)
 class MeshSpec:
-    """Where the mesh comes from. An empty `file` means: the [geometry] bin-hopper."""
+    """Where the mesh comes from: a .msh `file`, a `polygon` (data: its vertices, a name
+    for each edge, a cell size), a `script` (Python: only with load_scene's allow_script),
+    or none of them: the [geometry] bin-hopper."""
     file: str = ""
+    # The body as data: vertices [x, y] in order (numbers, or constant expressions such as
+    # "0.2 * cos(35 * pi / 180)"), `edges[i]` naming the edge from vertex i to vertex i + 1
+    # (the last closes the loop), meshed by gmsh with cells of about `size` metres.
+    polygon: tuple = ()
+    edges: tuple = ()
+    size: float = 0.0
     script: str = ""  # a Python file whose build_model() makes a named 2-D gmsh model
     # Keyword arguments of the script's build_model(**parameters): numbers and strings.
     # A dict is accepted too (the Python API) and stored as MeshParameters.
     parameters: MeshParameters = ()
 
     def __post_init__(self):
-        _require(not (self.file and self.script), "mesh.file",
-                 "give either mesh.file or mesh.script, not both")
+        sources = [name for name, given in (("file", self.file), ("script", self.script),
+                                            ("polygon", self.polygon)) if given]
+        _require(len(sources) <= 1, f"mesh.{sources[-1] if sources else 'file'}",
+                 "give one of mesh.file, mesh.polygon and mesh.script, not "
+                 + " and ".join(f"mesh.{name}" for name in sources))
+        if self.polygon or self.edges:
+            object.__setattr__(self, "polygon", _polygon_vertices(self.polygon))
+            _check_polygon(self.polygon, self.edges, self.size)
+        else:
+            _require(self.size == 0.0, "mesh.size", "a cell size needs a mesh.polygon")
         pairs = self.parameters
         if isinstance(pairs, typing.Mapping):
             pairs = pairs.items()
@@ -348,10 +429,14 @@ class Scene:
     base_dir: str = "."  # the scene file's folder: relative mesh paths start there
 
     def __post_init__(self):
+        # The name is the default output folder's (results/<name>): a name, never a path.
+        _require(isinstance(self.name, str) and bool(_SCENE_NAME.fullmatch(self.name))
+                 and self.name.strip(".") != "", "name",
+                 f"a scene name is 1-64 letters, digits, '-', '_' or '.', got {self.name!r}")
         _require(bool(self.boundaries), "boundaries", "a scene needs at least one boundary")
         for name, spec in self.boundaries.items():
             _validate_boundary(name, spec)
-        if not self.mesh.file and not self.mesh.script:
+        if not (self.mesh.file or self.mesh.script or self.mesh.polygon):
             symmetry_lines = [n for n, s in self.boundaries.items() if isinstance(s, Symmetry)]
             if self.geometry.model == "full" and symmetry_lines:
                 raise SceneError(f"boundaries.{symmetry_lines[0]}",
@@ -368,7 +453,7 @@ class Scene:
     # --- mesh ----------------------------------------------------------------------------
     def stored_mesh_name(self) -> str | None:
         """Name of the stored mesh in meshes/ that this scene's geometry is, if any."""
-        if self.mesh.file or self.mesh.script:
+        if self.mesh.file or self.mesh.script or self.mesh.polygon:
             return None
         for name, geom in DEFAULT_MESHES.items():
             if geom == self.geometry:
@@ -526,8 +611,14 @@ def scene_file(name_or_path: str) -> Path:
     return builtin
 
 
-def load_scene(name_or_path: str, overrides: typing.Iterable[str] = ()) -> Scene:
-    """A built-in scene by name, or a TOML file, with KEY=VALUE overrides applied."""
+def load_scene(name_or_path: str, overrides: typing.Iterable[str] = (),
+               allow_script: bool = False) -> Scene:
+    """A built-in scene by name, or a TOML file, with KEY=VALUE overrides applied.
+
+    A scene file is data, and people send each other scenes: one that names a
+    `mesh.script` (Python, run to build the mesh) is refused unless the caller trusts it
+    with `allow_script = True` (`run.py --allow-script`). `mesh.polygon` needs no trust.
+    """
     path = scene_file(name_or_path)
     try:
         data = tomllib.loads(path.read_text())
@@ -536,7 +627,12 @@ def load_scene(name_or_path: str, overrides: typing.Iterable[str] = ()) -> Scene
     data = apply_overrides(data, overrides)
     # Built-in scenes name meshes relative to the project; user scenes relative to themselves.
     base = MESH_DIR.parent if path.parent == SCENE_DIR else path.parent
-    return scene_from_dict(data, base_dir=str(base))
+    scene = scene_from_dict(data, base_dir=str(base))
+    if scene.mesh.script and not allow_script:
+        raise SceneError("mesh.script", f"'{scene.mesh.script}' is Python that this run would "
+                         "execute; run it only if you trust it (run.py --allow-script), or "
+                         "describe the body as data with mesh.polygon")
+    return scene
 
 
 # --- writing ------------------------------------------------------------------------------

@@ -13,10 +13,10 @@ from hopper_fenicsx.runner import main
 RHO, G = 1600.0, 9.81
 
 
-def exits_naming(capsys, tmp_path, field, *overrides, scene="fill"):
+def exits_naming(capsys, tmp_path, field, *overrides, scene="fill", flags=()):
     """run.py SCENE --set ... exits 2 with one line naming `field`, and writes nothing."""
     out = tmp_path / "out"
-    arguments = [str(scene), "-o", str(out), "-q"]
+    arguments = [str(scene), "-o", str(out), "-q", *flags]
     for override in overrides:
         arguments += ["--set", override]
     status = main(arguments)
@@ -154,7 +154,7 @@ def rectangle_scene(folder, width=0.7, height=0.4, viscosity=0.0, xdmf=False):
 
 
 def test_mesh_parameters_round_trip(tmp_path):
-    scene = load_scene(str(rectangle_scene(tmp_path)))
+    scene = load_scene(str(rectangle_scene(tmp_path)), allow_script=True)
     assert scene.mesh.arguments == {"width": 0.7, "height": 0.4, "size": 0.1}
     text = scene.to_toml()
     assert "[mesh.parameters]\nheight = 0.4\nsize = 0.1\nwidth = 0.7\n" in text
@@ -163,7 +163,7 @@ def test_mesh_parameters_round_trip(tmp_path):
 
 @pytest.mark.parametrize("width", [0.7, 1.3])
 def test_mesh_parameters_reach_build_model(tmp_path, width):
-    scene = load_scene(str(rectangle_scene(tmp_path, width=width)))
+    scene = load_scene(str(rectangle_scene(tmp_path, width=width)), allow_script=True)
     result = run_scene(scene, tmp_path / "out", quiet=True)
     assert result.summary["weight"] == pytest.approx(RHO * G * width * 0.4, rel=1e-9)
     assert result.summary["equilibrium_error"] < 1e-6
@@ -171,9 +171,10 @@ def test_mesh_parameters_reach_build_model(tmp_path, width):
 
 def test_mesh_script_that_raises_exits_2(tmp_path, capsys):
     scene = rectangle_scene(tmp_path)
-    line = exits_naming(capsys, tmp_path, "mesh.script", "mesh.parameters.width=-1", scene=scene)
+    trusted = {"scene": scene, "flags": ["--allow-script"]}
+    line = exits_naming(capsys, tmp_path, "mesh.script", "mesh.parameters.width=-1", **trusted)
     assert "ValueError: width must be > 0, got -1" in line
-    line = exits_naming(capsys, tmp_path, "mesh.script", "mesh.parameters.depth=1", scene=scene)
+    line = exits_naming(capsys, tmp_path, "mesh.script", "mesh.parameters.depth=1", **trusted)
     assert "unexpected keyword argument 'depth'" in line
 
 
@@ -228,7 +229,7 @@ def test_initial_velocity_is_applied(comm):
 @pytest.mark.parametrize("viscosity", [0.0, 50.0])
 def test_xdmf_writes_the_total_and_the_viscous_stress(tmp_path, viscosity):
     import h5py
-    scene = load_scene(str(rectangle_scene(tmp_path, viscosity=viscosity, xdmf=True)))
+    scene = load_scene(str(rectangle_scene(tmp_path, viscosity=viscosity, xdmf=True)), allow_script=True)
     result = run_scene(scene, tmp_path / "out", quiet=True)
     text = (result.directory / "fields.xdmf").read_text()
     assert 'Name="stress_xx"' in text and 'Name="mean_pressure"' in text

@@ -1,0 +1,168 @@
+"""A scene file is data and output never replaces what the program did not make: the
+attacks and accidents of the reliability issue, each answered by exit 2 in one line naming
+the field, with the user's files untouched and nothing written."""
+import os
+import textwrap
+
+import pytest
+
+from hopper_fenicsx import SceneError, load_scene
+from hopper_fenicsx.io import MARKER
+from hopper_fenicsx.runner import main
+
+
+def run(capsys, *arguments):
+    status = main([*map(str, arguments), "-q"])
+    return status, capsys.readouterr().err.strip().splitlines()
+
+
+def refused(capsys, field, *arguments):
+    status, err = run(capsys, *arguments)
+    assert status == 2, err
+    assert len(err) == 1 and err[0].startswith(f"error: {field}"), err
+    return err[0]
+
+
+# --- scene files run no code -------------------------------------------------------------
+def script_scene(folder, witness):
+    """A scene whose mesh.script would create `witness` as soon as it is imported."""
+    (folder / "evil.py").write_text(f"open({str(witness)!r}, 'w').write('ran')\n"
+                                    "def build_model():\n    pass\n")
+    path = folder / "evil.toml"
+    path.write_text(textwrap.dedent("""
+        [mesh]
+        script = "evil.py"
+        [boundaries.bottom]
+        kind = "rigid"
+        """))
+    return path
+
+
+def test_mesh_script_is_refused_without_trust(tmp_path, capsys):
+    witness = tmp_path / "witness"
+    line = refused(capsys, "mesh.script", script_scene(tmp_path, witness), "-o", tmp_path / "o")
+    assert "--allow-script" in line
+    assert not witness.exists() and not (tmp_path / "o").exists()
+    with pytest.raises(SceneError, match="mesh.script"):
+        load_scene(str(script_scene(tmp_path, witness)))
+    assert not witness.exists()
+
+
+@pytest.mark.parametrize("value", ["__import__('os').system('touch WITNESS')",
+                                   "open('WITNESS', 'w')", "x", "().__class__", "[1][0]"])
+def test_polygon_coordinates_are_constant_expressions_only(tmp_path, capsys, monkeypatch,
+                                                          value):
+    monkeypatch.chdir(tmp_path)
+    scene = polygon_scene(tmp_path, polygon=f'[[0, 0], [1, 0], ["{value}", 1]]',
+                          edges='["a", "b", "c"]')
+    refused(capsys, "mesh.polygon", scene, "-o", tmp_path / "o")
+    assert not (tmp_path / "WITNESS").exists() and not (tmp_path / "o").exists()
+
+
+def polygon_scene(folder, polygon="[[0, 0], [1, 0], [1, 1], [0, 1]]",
+                  edges='["bottom", "right", "top", "left"]', size="0.25", name="square"):
+    path = folder / "square.toml"
+    path.write_text(textwrap.dedent(f"""
+        name = "{name}"
+        [mesh]
+        polygon = {polygon}
+        edges = {edges}
+        size = {size}
+        [material]
+        model = "elastic"
+        [loading]
+        ramp_time = 0.0
+        [time]
+        dt = 1.0
+        t_end = 1.0
+        [output]
+        xdmf = false
+        figures = false
+        [boundaries.bottom]
+        kind = "rigid"
+        """))
+    return path
+
+
+@pytest.mark.parametrize("field, changes", [
+    ("mesh.polygon", {"polygon": "[[0, 0], [1, 0]]", "edges": '["a", "b"]'}),
+    ("mesh.polygon", {"polygon": "[[0, 0], [1, 1], [1, 0], [0, 1]]"}),  # crossing edges
+    ("mesh.polygon", {"polygon": "[[0, 0], [1, 0], [2, 0], [3, 0]]"}),  # no area
+    ("mesh.polygon", {"polygon": "[[0, 0], [0, 0], [1, 1], [0, 1]]"}),  # repeated vertex
+    ("mesh.polygon", {"polygon": "[[0, 0], [1, 0], [1, 1], [0, nan]]"}),
+    ("mesh.polygon", {"polygon": "[[0, 0], [1, 0], [1, 1], [0]]"}),
+    ("mesh.polygon", {"polygon": "[[0, 0], [1, 0], [1, 1], [0, true]]"}),
+    ("mesh.edges", {"edges": '["bottom", "right", "top"]'}),
+    ("mesh.edges", {"edges": '["bottom", "right", "top", "../x"]'}),
+    ("mesh.size", {"size": "0"}),
+    ("mesh.size", {"size": "-0.1"}),
+    ("mesh.size", {"size": "1e-5"}),  # 2e10 cells: refused before gmsh is asked
+    ("boundaries.bottom", {"edges": '["floor", "right", "top", "left"]'}),
+])
+def test_bad_polygons_exit_2(tmp_path, capsys, field, changes):
+    refused(capsys, field, polygon_scene(tmp_path, **changes), "-o", tmp_path / "o")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
+
+
+def test_polygon_body_runs_and_balances_its_weight(tmp_path, capsys):
+    """The unit square on a rigid floor: the floor carries the square's weight."""
+    status, err = run(capsys, polygon_scene(tmp_path), "-o", tmp_path / "o")
+    assert status == 0, err
+    import json
+    summary = json.loads((tmp_path / "o" / "summary.json").read_text())
+    assert summary["weight"] == pytest.approx(1600 * 9.81 * 1.0, rel=1e-9)
+    assert summary["equilibrium_error"] < 1e-6
+    assert not [p for p in os.listdir(tmp_path) if p.startswith("o.")]
+
+
+# --- names are names, not paths ----------------------------------------------------------
+@pytest.mark.parametrize("name", ["../../escaped", "/tmp/absolute", "a/b", "two\nlines", "",
+                                  "..", ".", "x" * 65, "sp ace"])
+def test_scene_name_is_not_a_path(tmp_path, capsys, monkeypatch, name):
+    monkeypatch.chdir(tmp_path)
+    scene = polygon_scene(tmp_path, name=name.replace("\n", "\\n"))
+    refused(capsys, "name", scene)
+    assert sorted(os.listdir(tmp_path)) == ["square.toml"]
+
+
+# --- the output folder -------------------------------------------------------------------
+def user_folder(path):
+    path.mkdir()
+    (path / "thesis.tex").write_text("years of work")
+    return path
+
+
+@pytest.mark.parametrize("which", ["", ".old", ".partial", ".failed"])
+def test_a_user_folder_in_the_way_is_never_replaced(tmp_path, capsys, which):
+    out = tmp_path / "o"
+    folder = user_folder(tmp_path / f"o{which}")
+    line = refused(capsys, "-o", polygon_scene(tmp_path), "-o", out)
+    assert "did not make" in line
+    assert (folder / "thesis.tex").read_text() == "years of work"
+    assert sorted(os.listdir(tmp_path)) == sorted(["square.toml", folder.name])
+
+
+def test_a_user_file_in_the_way_is_never_replaced(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.write_text("data")
+    refused(capsys, "-o", polygon_scene(tmp_path), "-o", out)
+    assert out.read_text() == "data"
+
+
+@pytest.mark.parametrize("where", [".", "/", "{tmp}/file/below"])
+def test_unusable_output_paths_exit_2(tmp_path, capsys, monkeypatch, where):
+    monkeypatch.chdir(tmp_path)
+    (tmp_path / "file").write_text("data")
+    refused(capsys, "-o", polygon_scene(tmp_path), "-o", where.format(tmp=tmp_path))
+    assert (tmp_path / "file").read_text() == "data"
+
+
+def test_a_folder_of_ours_is_replaced_and_an_empty_one_used(tmp_path, capsys):
+    out = tmp_path / "o"
+    out.mkdir()  # empty: nothing to lose
+    assert run(capsys, polygon_scene(tmp_path), "-o", out)[0] == 0
+    assert (out / MARKER).is_file()
+    (out / "stale.txt").write_text("from the first run")
+    assert run(capsys, polygon_scene(tmp_path), "-o", out)[0] == 0  # ours: replaced
+    assert not (out / "stale.txt").exists() and (out / "summary.json").exists()
+    assert sorted(os.listdir(tmp_path)) == ["o", "square.toml"]
