@@ -42,6 +42,15 @@ BOUNDARY_TAGS = {
 MODELS = ("full", "half")
 
 
+MAX_CELLS = 2e6  # a mesh beyond this does not fit the machines the project targets
+
+
+def estimated_cells(area: float, size: float) -> float:
+    """Triangles of a Frontal-Delaunay mesh of cell size `size` over `area` (about 2.3 per
+    size^2: for the default bin-hopper at 0.05 m, 2226 estimated, 2262 made)."""
+    return 2.3 * area / size ** 2
+
+
 @dataclass(frozen=True)
 class BinHopper:
     """A plane bin-hopper: vertical-walled bin above a symmetric wedge hopper.
@@ -106,6 +115,10 @@ class BinHopper:
             raise SceneError(
                 "geometry.model", f"must be one of {', '.join(MODELS)}, got {self.model!r}"
             )
+        cells = estimated_cells(self.area, self.mesh_size)
+        if cells > MAX_CELLS:  # refused before gmsh is asked (it would prompt, or run for hours)
+            raise SceneError("geometry.mesh_size", f"{self.mesh_size!r} m would make about "
+                             f"{cells:.2g} cells (limit {MAX_CELLS:.0e})")
 
     @property
     def hopper_height(self) -> float:
@@ -358,6 +371,36 @@ def write_polygon_msh(vertices, edges, size: float, path) -> Path:
         if owns:
             gmsh.finalize()
     return path
+
+
+def check_msh(path) -> str:
+    """'' if gmsh reads `path` whole and it holds triangles, else the reason (one line).
+    A user's mesh is read once here, before any output exists, so that a truncated or
+    garbled file is a one-line input error rather than a failure inside the run."""
+    gmsh = _gmsh()
+    owns = not _gmsh_initialized()
+    if owns:
+        gmsh.initialize(readConfigFiles=False)
+    try:
+        terminal = gmsh.option.getNumber("General.Terminal")
+        gmsh.option.setNumber("General.Terminal", 0)
+        before = set(gmsh.model.list())
+        try:
+            gmsh.open(str(path))
+            types = gmsh.model.mesh.getElementTypes(dim=2)
+            if len(types) == 0:
+                return "it holds no 2-D cells"
+            return ""
+        except Exception as error:  # gmsh raises plain Exceptions with its last error
+            return " ".join(str(error).split()) or "gmsh cannot read it"
+        finally:
+            for name in set(gmsh.model.list()) - before:
+                gmsh.model.setCurrent(name)
+                gmsh.model.remove()
+            gmsh.option.setNumber("General.Terminal", terminal)
+    finally:
+        if owns:
+            gmsh.finalize()
 
 
 def physical_names(path) -> dict[str, tuple[int, int]]:

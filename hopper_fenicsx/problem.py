@@ -22,15 +22,20 @@ from petsc4py import PETSc
 from . import compat, forms
 from .boundaries import make_boundary
 from .errors import SceneError
-from .geometry import physical_names, write_msh, write_polygon_msh
+from .geometry import check_msh, physical_names, write_msh, write_polygon_msh
 
 
 def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
     """The .msh to read: a stored or user mesh, or one gmsh writes now (rank 0 only)."""
     path = scene.mesh_path()
     if path is not None:
-        if not path.exists():
+        if not path.is_file():
             raise SceneError("mesh.file", f"no mesh file {path}")
+        if scene.mesh.file:  # a user's file (the stored meshes are known to be whole)
+            problem = check_msh(path)
+            if problem:
+                raise SceneError("mesh.file", f"{path.name} is not a readable gmsh mesh: "
+                                 f"{problem}")
         return path
     target = Path(workdir or tempfile.mkdtemp(prefix="hopper-mesh-")) / "mesh.msh"
     if scene.mesh.polygon:

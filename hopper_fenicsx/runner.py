@@ -20,7 +20,7 @@ from . import compat, io
 from .errors import SceneError, SolverError
 from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
-from .solver import simulate
+from .solver import check_petsc_options, simulate
 
 
 @dataclass
@@ -52,6 +52,7 @@ def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
     error = comm.bcast(error, root=0)
     if error is not None:
         raise error
+    check_petsc_options(scene.solver)  # every rank: a throwaway solver on COMM_SELF
     return Path(comm.bcast(mesh_file, root=0))
 
 
@@ -111,6 +112,8 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
     preceding = _preceding_scene(scene)  # a bad one fails before any output exists
+    if preceding is not None:
+        check_petsc_options(preceding.solver)
     staged = io.StagedDirectory(Path(directory), comm)
     out = staged.path
     try:
@@ -130,6 +133,10 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
         raise
     if comm.rank == 0:
         (out / "scene.toml").write_text(scene.to_toml())
+    late = [t for t in scene.output.times if t > scene.time.t_end * (1 + 1e-12)]
+    if late:
+        log(f"{scene.name}: output.times after t_end = {scene.time.t_end:g} s are not "
+            f"reached: {', '.join(f'{t:g}' for t in late)}")
     log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
         f"terms: {', '.join(problem.term_names())}")
 

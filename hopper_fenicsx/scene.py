@@ -18,7 +18,7 @@ import numpy as np
 
 from .errors import SceneError
 from .expressions import constant_or_parse
-from .geometry import DEFAULT_MESHES, BinHopper
+from .geometry import DEFAULT_MESHES, MAX_CELLS, BinHopper, estimated_cells
 from .material import MohrCoulomb
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -76,7 +76,7 @@ def _check_polygon(vertices, edges, size) -> None:
                                  "must be simple")
     _require(isinstance(size, (int, float)) and 0 < size, "mesh.size",
              f"a polygon needs a cell size > 0, got {size!r}")
-    cells = 2.3 * abs(area) / size ** 2  # about 2.3 triangles per size^2 (Frontal-Delaunay)
+    cells = estimated_cells(abs(area), size)
     _require(cells <= MAX_CELLS, "mesh.size", f"{size} m would make about {cells:.2g} cells "
              f"(limit {MAX_CELLS:.0e})")
 
@@ -90,7 +90,6 @@ def _segments_cross(a, b, c, d) -> bool:
 
 _NAME = re.compile(r"[A-Za-z0-9_-]{1,64}")
 _SCENE_NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
-MAX_CELLS = 2e6  # a mesh beyond this does not fit the machines the project targets
 
 
 # A [mesh.parameters] table: (name, value) pairs, sorted by name, so that the frozen spec
@@ -344,6 +343,8 @@ class OutputSpec:
     def __post_init__(self):
         _require(self.every >= 0, "output.every", f"must be >= 0, got {self.every}")
         _require(all(t >= 0 for t in self.times), "output.times", "times must be >= 0")
+        _require(all(a < b for a, b in zip(self.times, self.times[1:])), "output.times",
+                 f"times must increase, got {list(self.times)}")
 
 
 # --- boundary kinds -----------------------------------------------------------------------

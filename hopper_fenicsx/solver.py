@@ -42,6 +42,81 @@ def parse_petsc_options(text: str) -> dict:
     return options
 
 
+def _options(spec, force_scale: float = 1.0) -> dict:
+    """The SNES/KSP/PC options of a step solver: the spec's defaults, then `solver.petsc`
+    (SceneError naming solver.petsc if it does not parse)."""
+    defaults = {
+        "snes_type": "newtonls", "snes_linesearch_type": spec.line_search,
+        "snes_max_it": spec.max_iterations, "snes_rtol": spec.rtol,
+        "snes_atol": spec.atol * force_scale, "snes_stol": 0.0,
+        "snes_divergence_tolerance": spec.divergence_factor,
+        "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+    }
+    # With a Jacobian reassembled every iteration the factorisation is the current
+    # Jacobian (up to the tangent floor): a Krylov method on top has nothing to add.
+    if spec.linear == "krylov" and spec.jacobian != "newton":
+        # Inexact Newton: a Krylov solve that stops short still gives a descent
+        # direction, so SNES carries on rather than counting it as a failure.
+        defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right",
+                         "ksp_rtol": 1e-2, "ksp_max_it": 100, "ksp_gmres_restart": 100,
+                         "snes_max_linear_solve_fail": spec.max_iterations + 1})
+    try:
+        user = parse_petsc_options(spec.petsc)
+    except ValueError as err:
+        raise SceneError("solver.petsc", str(err)) from None
+    return {**defaults, **user}
+
+
+class _PrefixedOptions:
+    """Options in PETSc's global database under a prefix of their own, removed by clear():
+    a solver's settings never leak into the next solver made in the same process."""
+
+    _count = 0  # every rank makes its solvers in the same order, so prefixes agree
+
+    def __init__(self, values: dict):
+        _PrefixedOptions._count += 1
+        self.prefix = f"{OPTIONS_PREFIX}{_PrefixedOptions._count}_"
+        self.database = PETSc.Options()
+        self.keys = [self.prefix + key for key in values]
+        for key, value in values.items():
+            self.database[self.prefix + key] = "" if value is None else value
+
+    def clear(self) -> None:
+        for key in self.keys:
+            self.database.delValue(key)
+        self.keys = []
+
+
+def check_petsc_options(spec) -> None:
+    """Before any output: SceneError naming the first `solver.petsc` option that PETSc
+    refuses (an unknown SNES, KSP, PC or line search type, a malformed value). The
+    options are tried one at a time on a throwaway solver, which is then destroyed."""
+    _options(spec)  # SceneError if solver.petsc does not parse
+    base = _options(dataclasses.replace(spec, petsc=""))
+    user = list(parse_petsc_options(spec.petsc).items())
+    for count in range(len(user) + 1):
+        options = _PrefixedOptions({**base, **dict(user[:count])})
+        snes = PETSc.SNES().create(PETSc.COMM_SELF)
+        PETSc.Sys.pushErrorHandler("ignore")  # the error becomes one line, not a report
+        try:
+            snes.setOptionsPrefix(options.prefix)
+            snes.setFromOptions()
+            snes.getKSP().setFromOptions()
+            snes.getKSP().getPC().setFromOptions()
+        except PETSc.Error as err:
+            if count == 0:
+                raise SceneError("solver", f"PETSc refuses the solver settings (error "
+                                 f"{err.ierr})") from None
+            key, value = user[count - 1]
+            shown = f"-{key}" + ("" if value is None else f" {value}")
+            raise SceneError("solver.petsc", f"PETSc refuses '{shown}' (error {err.ierr}: "
+                             "an unknown type or a malformed value)") from None
+        finally:
+            PETSc.Sys.popErrorHandler()
+            snes.destroy()
+            options.clear()
+
+
 def _is_number(token: str) -> bool:
     try:
         float(token)
@@ -160,32 +235,12 @@ class StepSolver:
 
         # SNES asks for a Jacobian every iteration; `_jacobian` decides whether to assemble
         # one. A matrix left untouched keeps its PETSc state, so the LU factors are reused.
-        defaults = {
-            "snes_type": "newtonls", "snes_linesearch_type": spec.line_search,
-            "snes_max_it": spec.max_iterations, "snes_rtol": spec.rtol,
-            "snes_atol": spec.atol * force_scale, "snes_stol": 0.0,
-            "snes_divergence_tolerance": spec.divergence_factor,
-            "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
-        }
-        # With a Jacobian reassembled every iteration the factorisation is the current
-        # Jacobian (up to the tangent floor): a Krylov method on top has nothing to add.
         self.krylov = spec.linear == "krylov" and spec.jacobian != "newton"
-        if self.krylov:
-            # Inexact Newton: a Krylov solve that stops short still gives a descent
-            # direction, so SNES carries on rather than counting it as a failure.
-            defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right",
-                             "ksp_rtol": 1e-2, "ksp_max_it": 100, "ksp_gmres_restart": 100,
-                             "snes_max_linear_solve_fail": spec.max_iterations + 1})
-        try:
-            user = parse_petsc_options(spec.petsc)
-        except ValueError as err:
-            raise SceneError("solver.petsc", str(err)) from None
-        options = PETSc.Options()
-        for key, value in {**defaults, **user}.items():
-            options[OPTIONS_PREFIX + key] = "" if value is None else value
+        self.options = _PrefixedOptions(_options(spec, force_scale))
+        prefix = self.options.prefix
 
         self.A = dolfinx.fem.petsc.create_matrix(problem.jacobian_form)
-        self.A.setOptionsPrefix(OPTIONS_PREFIX + "jacobian_")
+        self.A.setOptionsPrefix(prefix + "jacobian_")
         self.operator = self.A  # what the Krylov method applies; A preconditions it
         if self.krylov:
             self.operator = PETSc.Mat().createPython(self.A.getSizes(), JacobianAction(problem),
@@ -194,7 +249,7 @@ class StepSolver:
         self.b = dolfinx.fem.petsc.create_vector(problem.residual_form)
         self.x = dolfinx.fem.petsc.create_vector(problem.residual_form)
         self.snes = PETSc.SNES().create(comm)
-        self.snes.setOptionsPrefix(OPTIONS_PREFIX)
+        self.snes.setOptionsPrefix(prefix)
         self.snes.setFunction(self._residual, self.b)
         self.snes.setJacobian(self._jacobian, self.operator, self.A)
         self.snes.setFromOptions()
@@ -420,7 +475,7 @@ class StepSolver:
             return
         if self._predictor is None:
             self._predictor = PETSc.KSP().create(self.problem.comm)
-            self._predictor.setOptionsPrefix(OPTIONS_PREFIX + "predictor_")
+            self._predictor.setOptionsPrefix(self.options.prefix + "predictor_")
             self._predictor.setType("preonly")
             self._predictor.getPC().setType("lu")
             self._predictor.getPC().setFactorSolverType("mumps")
@@ -485,6 +540,7 @@ class StepSolver:
             self.operator.destroy()
         for obj in (self.snes, self.A, self.b, self.x):
             obj.destroy()
+        self.options.clear()
 
 
 class TimeStepper:

@@ -166,3 +166,66 @@ def test_a_folder_of_ours_is_replaced_and_an_empty_one_used(tmp_path, capsys):
     assert run(capsys, polygon_scene(tmp_path), "-o", out)[0] == 0  # ours: replaced
     assert not (out / "stale.txt").exists() and (out / "summary.json").exists()
     assert sorted(os.listdir(tmp_path)) == ["o", "square.toml"]
+
+
+# --- inputs checked before any output ------------------------------------------------------
+@pytest.mark.parametrize("options, shown", [("-snes_type nonsense", "-snes_type nonsense"),
+                                            ("-pc_type nonsense", "-pc_type nonsense"),
+                                            ("-ksp_type bogus", "-ksp_type bogus"),
+                                            ("-snes_linesearch_type zz", "zz"),
+                                            ("-snes_max_it abc", "-snes_max_it abc"),
+                                            ("1e-3", "no option name")])
+def test_petsc_options_petsc_refuses_exit_2(tmp_path, capsys, options, shown):
+    line = refused(capsys, "solver.petsc", "fill", "-o", tmp_path / "o", f"--petsc={options}")
+    assert shown in line and "Traceback" not in line
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+@pytest.mark.parametrize("damage", ["truncated", "garbled", "empty", "folder"])
+def test_unreadable_mesh_files_exit_2(tmp_path, capsys, damage):
+    from hopper_fenicsx.scene import MESH_DIR
+    mesh = tmp_path / "mesh.msh"
+    text = (MESH_DIR / "bin_hopper_full.msh").read_bytes()
+    if damage == "truncated":  # the names survive, the elements do not
+        mesh.write_bytes(text[: len(text) * 6 // 10])
+    elif damage == "garbled":
+        mesh.write_bytes(b"$MeshFormat\n\x00\x01garbage\n")
+    elif damage == "empty":
+        mesh.write_bytes(b"")
+    else:
+        mesh.mkdir()
+    refused(capsys, "mesh.file", "fill", "--set", f"mesh.file={mesh}", "-o", tmp_path / "o")
+    assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
+
+
+@pytest.mark.parametrize("field, override", [
+    ("output.times", "output.times=[0.5, 0.2]"), ("output.times", "output.times=[0.2, 0.2]"),
+    ("geometry.mesh_size", "geometry.mesh_size=1e-5"),  # gmsh used to prompt and hang
+])
+def test_scene_values_checked_before_meshing_exit_2(tmp_path, capsys, field, override):
+    refused(capsys, field, "fill", "--set", override, "-o", tmp_path / "o")
+    assert sorted(os.listdir(tmp_path)) == []
+
+
+def test_solvers_in_one_process_do_not_share_options():
+    """A Krylov solver's options are gone from PETSc's database once it is destroyed, and a
+    direct solver made next in the same process solves with LU alone."""
+    from petsc4py import PETSc
+    from hopper_fenicsx.problem import Problem
+    from hopper_fenicsx.solver import StepSolver
+    before = set(PETSc.Options().getAll())
+    scene = load_scene("fill", ["solver.jacobian=frozen", "solver.linear=krylov",
+                                "solver.petsc='-ksp_gmres_restart 7'"])
+    first = StepSolver(Problem(scene), force_scale=1.0)
+    assert first.snes.getKSP().getType() == "gmres"
+    first_prefix = first.options.prefix
+    first.destroy()
+    assert not [k for k in PETSc.Options().getAll() if k.startswith(first_prefix)]
+    assert set(PETSc.Options().getAll()) == before
+    second = StepSolver(Problem(load_scene("fill")), force_scale=1.0)
+    try:
+        assert second.options.prefix != first_prefix
+        assert second.snes.getKSP().getType() == "preonly"
+        assert second.snes.getKSP().getPC().getType() == "lu"
+    finally:
+        second.destroy()
