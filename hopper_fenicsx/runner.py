@@ -20,6 +20,7 @@ from . import compat, io
 from .errors import SceneError, SolverError
 from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
+from .progress import Progress
 from .solver import check_petsc_options, simulate
 
 
@@ -37,6 +38,11 @@ def _rank0_print(comm):
         if comm.rank == 0:
             print(*args, **kwargs, flush=True)
     return log
+
+
+def _progress(label: str, t_end: float, comm, quiet: bool):
+    """Rank 0's progress line (None elsewhere, and with quiet)."""
+    return None if quiet or comm.rank != 0 else Progress(label, t_end)
 
 
 def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
@@ -76,14 +82,18 @@ def _preceding_scene(scene: Scene) -> Scene | None:
                          base_dir=scene.base_dir)
 
 
-def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log) -> Problem:
+def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
+                   quiet: bool = False) -> Problem:
     """Run the preceding scene `first` in memory; its problem's mesh and state seed the
     run of scene `name`."""
     problem = Problem(first, comm, mesh_file=mesh_file)
     problem.apply_initial_velocity()
     log(f"{name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
     try:
-        record = simulate(problem, log=lambda *a, **k: None)
+        progress = _progress(f"{first.name} (initial state)", first.time.t_end, comm, quiet)
+        record = simulate(problem, log=lambda *a, **k: None, progress=progress)
+        if progress is not None:
+            progress.close()
     except SolverError as err:
         err.args = (f"initial state ('{first.name}'): {err.args[0]}",)
         raise
@@ -118,7 +128,7 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
     out = staged.path
     try:
         if preceding is not None:
-            first = _run_preceding(preceding, scene.name, mesh_file, comm, log)
+            first = _run_preceding(preceding, scene.name, mesh_file, comm, log, quiet)
             problem = Problem(scene, comm, mesh_file=mesh_file,
                               mesh=(first.mesh, first.facet_tags))
             problem.load_state(first)
@@ -159,9 +169,16 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
 
     if scene.initial.from_scene:
         on_output(0.0)  # the state the run starts from
+    progress = _progress(scene.name, scene.time.t_end, comm, quiet)
+    if progress is not None:
+        log = progress.message  # a retry's line goes above the live progress line
     try:
-        record = simulate(problem, on_output=on_output, log=log)
+        record = simulate(problem, on_output=on_output, log=log, progress=progress)
+        if progress is not None:
+            progress.close()
     except SolverError as err:
+        if progress is not None:
+            progress.close()
         last_good = getattr(err, "last_good_time", None)
         if last_good is not None and last_good > 0 and (not written or written[-1] < last_good):
             on_output(last_good)  # keep the last good state readable

@@ -593,8 +593,9 @@ class RunRecord:
     steps: int
 
 
-def simulate(problem, on_output=None, log=print) -> RunRecord:
-    """Backward Euler from t = 0 to t_end; `on_output(t)` after each output step.
+def simulate(problem, on_output=None, log=print, progress=None) -> RunRecord:
+    """Backward Euler from t = 0 to t_end; `on_output(t)` after each output step, and
+    `progress.update(t, steps, retries)` after each accepted step (progress.Progress).
 
     A step that fails (no convergence, a non-finite value, a failed linear solve) is retried
     from the same committed state with half the step; SolverError once dt is at its floor.
@@ -658,8 +659,8 @@ def simulate(problem, on_output=None, log=print) -> RunRecord:
             step, t = step + 1, t + dt
             stepper.accepted()
             row.update(problem.step_quantities())
-            log(f"step {step:4d}  t = {t:8.4f} s  dt = {dt:.3g}  iterations "
-                f"{result.iterations:3d}  residual {result.residual:.2e}")
+            if progress is not None:
+                progress.update(t, step, retries)
             due = scene.output.every and step % scene.output.every == 0
             while pending_outputs and pending_outputs[0] <= t + 1e-9 * dt:
                 pending_outputs.pop(0)

@@ -21,10 +21,11 @@ def test_two_ranks_match_serial(tmp_path, run_cli):
     assert [key(r) for r in serial] == [key(r) for r in parallel]
     difference = np.max(np.abs(p_parallel - p_serial)) / np.max(np.abs(p_serial))
     assert difference < 1e-6
-    # Rank 0 alone prints: every line of the serial log appears once in the parallel one.
-    serial_lines = [l for l in results[0][1].splitlines() if l.startswith("step")]
-    parallel_lines = [l for l in results[2][1].splitlines() if l.startswith("step")]
-    assert len(parallel_lines) == len(serial_lines) == 10
+    # Rank 0 alone prints: the final progress line and the summary line appear once.
+    for log in (results[0][1], results[2][1]):
+        lines = log.splitlines()
+        assert sum(l.startswith("fill: 100.0%  t = 1 / 1 s  step 10") for l in lines) == 1
+        assert sum(l.startswith("fill: 10 steps (0 retries)") for l in lines) == 1
 
 
 def test_discharge_two_ranks_match_serial(tmp_path, run_cli):
