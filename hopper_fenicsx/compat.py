@@ -98,17 +98,18 @@ def cell_dofs(space) -> np.ndarray:
     return dofs.reshape(index_map.size_local + index_map.num_ghosts, -1)
 
 
-def quadrature_values(expression, space) -> np.ndarray:
+def quadrature_values(expression, space, components: int | None = None) -> np.ndarray:
     """An Expression's values at the quadrature points of `space`, in its dof order:
-    shape (local dofs incl. ghosts, block size). Interpolation into a quadrature space is
-    not available in 0.5, so the cells' values are placed through the dofmap."""
+    shape (local dofs incl. ghosts, block size, or `components` values per point).
+    Interpolation into a quadrature space is not available in 0.5, so the cells' values
+    are placed through the dofmap."""
     mesh = space.mesh
     index_map = mesh.topology.index_map(mesh.topology.dim)
     cells = np.arange(index_map.size_local + index_map.num_ghosts, dtype=np.int32)
     values = eval_expression(expression, mesh, cells)
     dofs = space.dofmap.list
     dofs = np.asarray(dofs.array if hasattr(dofs, "array") else dofs).reshape(len(cells), -1)
-    bs = space.dofmap.index_map_bs
+    bs = components or space.dofmap.index_map_bs
     out = np.empty((dofs.max() + 1 if dofs.size else 0, bs))
     out[dofs.ravel()] = values.reshape(-1, bs)
     return out

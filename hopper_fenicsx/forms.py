@@ -127,6 +127,9 @@ class _StressHistory:
     def __init__(self, ctx: FormContext, convection):
         self.ctx, self.convection = ctx, convection
         self.points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
+        # One value per stress point (the layout of the stress history's points).
+        self.scalar_space = compat.quadrature_space(ctx.mesh,
+                                                    quadrature_degree(ctx.velocity_degree), 1)
         self._spin_gradient = dolfinx.fem.Expression(ufl.grad(ctx.v_n), self.points)
         self.start = dolfinx.fem.Function(ctx.Q, name="stress_start")
 

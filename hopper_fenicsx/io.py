@@ -81,16 +81,21 @@ class StagedDirectory:
     DIR.failed or DIR.old) is a SceneError on `-o` before anything is written.
     """
 
-    def __init__(self, target: Path, comm):
+    def __init__(self, target: Path, comm, resume: bool = False):
+        """`resume`: go on in DIR.partial if it holds a checkpoint, else in a copy of DIR
+        (a finished run, to be extended); SceneError on --resume if neither has one."""
         self.comm = comm
         error = None
         if comm.rank == 0:
             try:
                 self.target = self.check(Path(target))
                 self.path = self._sibling("partial")
-                _remove(self.path)
-                (self.path / "figures").mkdir(parents=True)
-                (self.path / MARKER).write_text("made by hopper-fenicsx: safe to replace\n")
+                if resume:
+                    self._resume()
+                else:
+                    _remove(self.path)
+                    (self.path / "figures").mkdir(parents=True)
+                    (self.path / MARKER).write_text("made by hopper-fenicsx: safe to replace\n")
             except SceneError as err:
                 error = err
             except OSError as err:
@@ -102,6 +107,17 @@ class StagedDirectory:
         self.target = Path(comm.bcast(str(self.target) if comm.rank == 0 else None, root=0))
         self.path = self._sibling("partial")
         comm.Barrier()
+
+    def _resume(self) -> None:
+        from .checkpoint import FILE
+        if _ours(self.path) and (self.path / FILE).is_file():
+            return
+        if _ours(self.target) and (self.target / FILE).is_file():
+            _remove(self.path)
+            shutil.copytree(self.target, self.path, symlinks=True)
+            return
+        raise SceneError("--resume", f"neither {self.path} nor {self.target} holds a "
+                         "checkpoint of this program's")
 
     @staticmethod
     def check(target: Path) -> Path:
@@ -169,11 +185,30 @@ class FieldWriter:
 
     COMPONENTS = ("xx", "yy", "zz", "xy")
 
-    def __init__(self, problem, path: Path):
+    def __init__(self, problem, path: Path, append: bool = False, log=None):
+        """`append`: go on writing a resumed run's file (its mesh is in it already). The
+        file is open only while an output time is written, so that a killed run leaves it
+        whole; one that a kill did damage is set aside (fields-damaged.*) and begun anew."""
         mesh = problem.mesh
-        self.problem = problem
-        self.file = compat.xdmf_file(mesh.comm, path, "w")
-        self.file.write_mesh(mesh)
+        self.problem, self.path = problem, Path(path)
+        if append:
+            try:
+                compat.xdmf_file(mesh.comm, self.path, "a").close()
+            except RuntimeError:
+                comm = mesh.comm
+                if comm.rank == 0:
+                    for suffix in (".xdmf", ".h5"):
+                        part = self.path.with_suffix(suffix)
+                        if part.exists():
+                            part.rename(part.with_name(f"fields-damaged{suffix}"))
+                comm.Barrier()
+                if log is not None:
+                    log("fields.xdmf was damaged by the interruption: set aside as "
+                        "fields-damaged.xdmf; the fields from here on are in a new one")
+                append = False
+        if not append:
+            with compat.xdmf_file(mesh.comm, self.path, "w") as file:
+                file.write_mesh(mesh)
         self.velocity = dolfinx.fem.Function(compat.vector_space(mesh, 1), name="velocity")
         cell_space = compat.scalar_space(mesh, "DG", 0)
         self.pressure = dolfinx.fem.Function(cell_space, name="mean_pressure")
@@ -206,11 +241,12 @@ class FieldWriter:
                 self.pressure.x.array[:] = -values[:, :3].sum(axis=1) / 3.0
                 functions.append(self.pressure)
         functions += [update() for _, update in self.material_fields]
-        for function in functions:
-            self.file.write_function(function, t)
+        with compat.xdmf_file(self.problem.mesh.comm, self.path, "a") as file:
+            for function in functions:
+                file.write_function(function, t)
 
     def close(self):
-        self.file.close()
+        """Nothing is held open between output times."""
 
 
 def reaction_rows(problem, t: float) -> list[dict]:

@@ -142,6 +142,7 @@ class Problem:
         self._reaction_parts = None  # built on the first reactions()
         self._continuation_forms = None  # built on the first continuation retry
         self._cfl_per_second = 0.0  # of v^n; at rest until a step is committed
+        self._point_coordinates = None  # of the stress points, for checkpoints
 
         degree = scene.solver.degree
         V = compat.vector_space(self.mesh, degree)
@@ -303,6 +304,68 @@ class Problem:
         for boundary in self.boundaries:
             if boundary.name in theirs and type(theirs[boundary.name]) is type(boundary):
                 boundary.load_state(theirs[boundary.name].state())
+
+    def state(self) -> tuple[dict, dict]:
+        """Everything a committed step leaves behind, for a checkpoint: (name -> (values,
+        coordinates, owned) with one row of values per point of this rank, ghosts included,
+        the points' coordinates, and how many leading rows it owns; the scalars). Keyed by
+        coordinates, a checkpoint does not depend on the partition."""
+        V, Q = self.ctx.V, self.ctx.Q
+        nodes = V.tabulate_dof_coordinates()[:, :2]
+        owned_nodes = V.dofmap.index_map.size_local
+        points = self._quadrature_point_coordinates()
+        owned_points = Q.dofmap.index_map.size_local
+
+        def on_nodes(values):
+            return (np.array(values).reshape(len(nodes), -1), nodes, owned_nodes)
+
+        def on_points(values):
+            return (np.array(values).reshape(len(points), -1), points, owned_points)
+
+        out = {"v_n": on_nodes(self.v_n.x.array), "stress_n": on_points(self.stress_n.x.array)}
+        for name, function in self.material.output_fields().items():
+            out[f"material/{name}"] = on_points(function.x.array)
+        for boundary in self.boundaries:
+            for name, values in boundary.state().items():
+                values = np.array(values)
+                if len(values) == len(nodes) * 2:
+                    out[f"boundary/{boundary.name}/{name}"] = on_nodes(values)
+                else:  # per owned wall node (e.g. which nodes slip)
+                    out[f"boundary/{boundary.name}/{name}"] = (
+                        values.reshape(-1, 1), nodes[boundary.nodes], len(boundary.nodes))
+        scalars = {"load_rate": self._load_rate, "cfl_per_second": self._cfl_per_second}
+        return out, scalars
+
+    def _quadrature_point_coordinates(self) -> np.ndarray:
+        """(x, y) of this rank's quadrature points (ghost cells' included), in Q's order
+        (computed once: the Expression's compilation is collective)."""
+        if self._point_coordinates is None:
+            expression = dolfinx.fem.Expression(ufl.SpatialCoordinate(self.mesh),
+                                                self.material.points)
+            self._point_coordinates = compat.quadrature_values(
+                expression, self.material.scalar_space, components=2)
+        return self._point_coordinates
+
+    def restore(self, arrays: dict, scalars: dict) -> None:
+        """The inverse of state(): `arrays` holds every local row (ghosts included)."""
+        def flat(name):
+            return np.asarray(arrays[name]).ravel()
+        self.v_n.x.array[:] = flat("v_n")
+        self.v.x.array[:] = flat("v_n")
+        self.stress_n.x.array[:] = flat("stress_n")
+        for name, function in self.material.output_fields().items():
+            function.x.array[:] = flat(f"material/{name}")
+        for boundary in self.boundaries:
+            prefix = f"boundary/{boundary.name}/"
+            state = {k[len(prefix):]: np.asarray(v) for k, v in arrays.items()
+                     if k.startswith(prefix)}
+            for key, values in state.items():
+                state[key] = values.ravel() if values.ndim > 1 and values.shape[1] > 1 \
+                    else values.reshape(-1)
+            if state:
+                boundary.load_state(state)
+        self._load_rate = float(scalars["load_rate"])
+        self._cfl_per_second = float(scalars["cfl_per_second"])
 
     def apply_initial_velocity(self) -> None:
         """v = v^n = `initial.velocity` at t = 0; nothing if it is empty (at rest). Called

@@ -8,7 +8,9 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import shlex
 import shutil
+import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -21,7 +23,8 @@ from .errors import SceneError, SolverError
 from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
 from .progress import Progress
-from .solver import check_petsc_options, simulate
+from . import checkpoint
+from .solver import Interrupted, check_petsc_options, simulate
 
 
 @dataclass
@@ -38,6 +41,41 @@ def _rank0_print(comm):
         if comm.rank == 0:
             print(*args, **kwargs, flush=True)
     return log
+
+
+class StopOnSignals:
+    """SIGINT and SIGTERM ask the run to stop after the step in progress; calling the
+    object (collective) tells every rank the same: the signal's number, or 0.
+
+    gmsh takes Python's SIGINT handler over when it is imported (4.8) or initialised
+    (4.13) and puts back another one afterwards, so the handlers are armed again once the
+    meshes are read, just before a time loop starts."""
+
+    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+
+    def __init__(self, comm):
+        self.comm, self.number, self.previous = comm, 0, {}
+
+    def _handler(self, number, frame):
+        self.number = self.number or number
+
+    def arm(self) -> None:
+        for number in self.SIGNALS:
+            previous = signal.signal(number, self._handler)
+            self.previous.setdefault(number, previous)
+
+    def disarm(self) -> None:
+        for number, handler in self.previous.items():
+            signal.signal(number, handler)
+        self.previous = {}
+
+    def __call__(self) -> int:
+        return self.comm.allreduce(self.number, op=MPI.MAX)
+
+
+def _arm(stop_requested) -> None:
+    if hasattr(stop_requested, "arm"):
+        stop_requested.arm()
 
 
 def _progress(label: str, t_end: float, comm, quiet: bool):
@@ -83,7 +121,7 @@ def _preceding_scene(scene: Scene) -> Scene | None:
 
 
 def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
-                   quiet: bool = False) -> Problem:
+                   quiet: bool = False, stop_requested=None) -> Problem:
     """Run the preceding scene `first` in memory; its problem's mesh and state seed the
     run of scene `name`."""
     problem = Problem(first, comm, mesh_file=mesh_file)
@@ -91,7 +129,9 @@ def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
     log(f"{name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
     try:
         progress = _progress(f"{first.name} (initial state)", first.time.t_end, comm, quiet)
-        record = simulate(problem, log=lambda *a, **k: None, progress=progress)
+        _arm(stop_requested)
+        record = simulate(problem, log=lambda *a, **k: None, progress=progress,
+                          stop_requested=stop_requested)
         if progress is not None:
             progress.close()
     except SolverError as err:
@@ -102,15 +142,19 @@ def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
     return problem
 
 
-def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False) -> RunResult:
+def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
+              resume: bool = False, stop_requested=None) -> RunResult:
     """Run `scene` and write fields, wall pressures, history and summary into `directory`.
 
     Raises SceneError before anything is written, SolverError (after keeping the partial
-    output as DIRECTORY.failed) if a step does not converge.
+    output as DIRECTORY.failed) if a step does not converge. `resume`: continue from the
+    checkpoint of DIRECTORY.partial (a killed or interrupted run) or of DIRECTORY (a
+    finished one, extended to this scene's t_end). `stop_requested()`: collective, a
+    signal number once the run should stop after the current step (solver.Interrupted).
     """
     mesh_file = validate(scene, comm)
     try:
-        return _run(scene, directory, comm, quiet, mesh_file)
+        return _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested)
     finally:
         # A mesh made for this run (not a stored or user file) goes with it.
         if comm.rank == 0 and scene.mesh_path() is None and \
@@ -118,28 +162,43 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False)
             shutil.rmtree(mesh_file.parent, ignore_errors=True)
 
 
-def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
+def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> RunResult:
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
-    preceding = _preceding_scene(scene)  # a bad one fails before any output exists
+    preceding = None if resume else _preceding_scene(scene)  # a bad one fails up front
     if preceding is not None:
         check_petsc_options(preceding.solver)
-    staged = io.StagedDirectory(Path(directory), comm)
+    staged = io.StagedDirectory(Path(directory), comm, resume=resume)
     out = staged.path
+    loop, extra = None, {}
     try:
-        if preceding is not None:
-            first = _run_preceding(preceding, scene.name, mesh_file, comm, log, quiet)
+        if resume:
+            _check_resumable(scene, out)
+            problem = Problem(scene, comm, mesh_file=mesh_file)
+            loop, extra = checkpoint.read(out, problem)
+            log(f"{scene.name}: resuming from step {loop['step']} (t = {loop['t']:.6g} s)")
+        elif preceding is not None:
+            first = _run_preceding(preceding, scene.name, mesh_file, comm, log, quiet,
+                                   stop_requested)
             problem = Problem(scene, comm, mesh_file=mesh_file,
                               mesh=(first.mesh, first.facet_tags))
             problem.load_state(first)
         else:
             problem = Problem(scene, comm, mesh_file=mesh_file)
-        problem.apply_initial_velocity()  # after load_state: it replaces the rest state
+        if not resume:
+            problem.apply_initial_velocity()  # after load_state: it replaces the rest state
     except SolverError:
         staged.fail()
         raise
+    except Interrupted as stop:  # during the initial state: nothing to resume from
+        staged.discard()
+        stop.args = (f"interrupted in the initial state ('{preceding.name}') at t = "
+                     f"{stop.t:.6g} s",)
+        stop.directory = None
+        raise
     except SceneError:
-        staged.discard()  # e.g. an initial velocity that is not finite on the mesh
+        if not resume:
+            staged.discard()  # e.g. an initial velocity that is not finite on the mesh
         raise
     if comm.rank == 0:
         (out / "scene.toml").write_text(scene.to_toml())
@@ -150,11 +209,14 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
     log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
         f"terms: {', '.join(problem.term_names())}")
 
-    fields = io.FieldWriter(problem, out / "fields.xdmf") if scene.output.xdmf else None
+    fields = None
+    if scene.output.xdmf:
+        fields = io.FieldWriter(problem, out / "fields.xdmf", append=bool(extra.get("written")),
+                                log=log)
     stations = io.WallStations(problem)
-    wall_rows: list = []
-    reaction_rows: list = []
-    written = []
+    wall_rows: list = extra.get("wall_rows", [])
+    reaction_rows: list = extra.get("reaction_rows", [])
+    written = extra.get("written", [])
 
     def on_output(t):
         with problem.committed_state():
@@ -167,15 +229,31 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
             io.write_csv(out / "wall_pressure.csv", io.WALL_COLUMNS, wall_rows)
             io.write_csv(out / "reactions.csv", io.REACTION_COLUMNS, reaction_rows)
 
-    if scene.initial.from_scene:
+    def on_checkpoint(loop_state):
+        state = {"wall_rows": wall_rows, "reaction_rows": reaction_rows, "written": written}
+        checkpoint.write(out, problem, loop_state, state if comm.rank == 0 else {})
+
+    if scene.initial.from_scene and not resume:
         on_output(0.0)  # the state the run starts from
     progress = _progress(scene.name, scene.time.t_end, comm, quiet)
     if progress is not None:
         log = progress.message  # a retry's line goes above the live progress line
+    _arm(stop_requested)  # after every mesh read (see StopOnSignals)
     try:
-        record = simulate(problem, on_output=on_output, log=log, progress=progress)
+        record = simulate(problem, on_output=on_output, log=log, progress=progress,
+                          resume=loop, on_checkpoint=on_checkpoint,
+                          stop_requested=stop_requested)
         if progress is not None:
             progress.close()
+    except Interrupted as stop:
+        if progress is not None:
+            progress.close()
+        if fields is not None:
+            fields.close()
+        if comm.rank == 0:
+            io.write_history(out, scene.output, stop.history)
+        stop.directory = out
+        raise
     except SolverError as err:
         if progress is not None:
             progress.close()
@@ -235,6 +313,34 @@ def _run(scene, directory, comm, quiet, mesh_file) -> RunResult:
     return RunResult(final, summary, wall_rows, record.history, problem)
 
 
+def _flat(data: dict, prefix: str = "") -> dict:
+    out = {}
+    for key, value in data.items():
+        if isinstance(value, dict):
+            out.update(_flat(value, f"{prefix}{key}."))
+        else:
+            out[prefix + key] = value
+    return out
+
+
+def _check_resumable(scene: Scene, directory: Path) -> None:
+    """The scene to resume must be the checkpoint's, up to its end time and its output
+    settings (which may grow: a finished run extended to a later t_end)."""
+    import tomllib
+    try:
+        stored = tomllib.loads((directory / "scene.toml").read_text())
+    except (OSError, tomllib.TOMLDecodeError) as err:
+        raise SceneError("--resume", f"{directory} holds no readable scene.toml: "
+                         f"{' '.join(str(err).split())}") from None
+    free = ("time.t_end", "output.")
+    ours, theirs = (_flat(d) for d in (tomllib.loads(scene.to_toml()), stored))
+    differ = sorted(k for k in set(ours) | set(theirs)
+                    if ours.get(k) != theirs.get(k) and not k.startswith(free))
+    if differ:
+        raise SceneError("--resume", f"the scene differs from the checkpoint's in "
+                         f"{', '.join(differ)} (only time.t_end and [output] may change)")
+
+
 def _fast_fraction(steps: list[dict], below: float = 0.01) -> float:
     contractions = [h["last_contraction"] for h in steps if h["iterations"] > 0]
     if not contractions:
@@ -253,6 +359,9 @@ def main(argv=None) -> int:
     parser.add_argument("--petsc", default=None,
                         help='extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"')
     parser.add_argument("-q", "--quiet", action="store_true")
+    parser.add_argument("--resume", action="store_true",
+                        help="continue from the checkpoint in OUTPUT.partial (a killed or "
+                        "interrupted run) or OUTPUT (a finished one, to a later t_end)")
     parser.add_argument("--allow-script", action="store_true",
                         help="trust the scene's mesh.script (Python) and run it")
     args = parser.parse_args(argv)
@@ -263,6 +372,8 @@ def main(argv=None) -> int:
             print(f"error: {message}", file=sys.stderr, flush=True)
         return status
 
+    stop_requested = StopOnSignals(comm)
+    stop_requested.arm()
     try:
         overrides = list(args.overrides)
         scene = load_scene(args.scene, overrides, allow_script=args.allow_script)
@@ -270,9 +381,21 @@ def main(argv=None) -> int:
             petsc = f"{scene.solver.petsc} {args.petsc}".strip()
             scene = scene.replace(solver=dataclasses.replace(scene.solver, petsc=petsc))
         output = Path(args.output or Path("results") / scene.name)
-        run_scene(scene, output, comm, quiet=args.quiet)
+        run_scene(scene, output, comm, quiet=args.quiet, resume=args.resume,
+                  stop_requested=stop_requested)
     except SceneError as err:
         return fail(2, str(err))
     except SolverError as err:
         return fail(1, str(err))
+    except Interrupted as stop:
+        name = signal.Signals(stop.signal_number).name
+        if stop.directory is None:
+            return fail(128 + stop.signal_number, f"{name}: {stop}; nothing was written")
+        given = list(sys.argv[1:] if argv is None else argv)
+        command = shlex.join(["run.py", *given] + ([] if args.resume else ["--resume"]))
+        return fail(128 + stop.signal_number,
+                    f"{name}: {stop}; the output so far and a checkpoint are in "
+                    f"{stop.directory}; continue with: {command}")
+    finally:
+        stop_requested.disarm()
     return 0

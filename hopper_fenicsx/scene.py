@@ -339,9 +339,14 @@ class OutputSpec:
     xdmf: bool = True
     figures: bool = True
     residuals: bool = False  # residuals.csv: the residual norm of every SNES iteration
+    # checkpoint.h5 (for --resume) every this many steps, at output times and at the end;
+    # 0: only at output times and the end.
+    checkpoint_every: int = 100
 
     def __post_init__(self):
         _require(self.every >= 0, "output.every", f"must be >= 0, got {self.every}")
+        _require(self.checkpoint_every >= 0, "output.checkpoint_every",
+                 f"must be >= 0, got {self.checkpoint_every}")
         _require(all(t >= 0 for t in self.times), "output.times", "times must be >= 0")
         _require(all(a < b for a, b in zip(self.times, self.times[1:])), "output.times",
                  f"times must increase, got {list(self.times)}")

@@ -593,12 +593,25 @@ class RunRecord:
     steps: int
 
 
-def simulate(problem, on_output=None, log=print, progress=None) -> RunRecord:
-    """Backward Euler from t = 0 to t_end; `on_output(t)` after each output step, and
-    `progress.update(t, steps, retries)` after each accepted step (progress.Progress).
+class Interrupted(Exception):
+    """The run was asked to stop (SIGINT, SIGTERM) and stopped after a committed step."""
 
-    A step that fails (no convergence, a non-finite value, a failed linear solve) is retried
-    from the same committed state with half the step; SolverError once dt is at its floor.
+    def __init__(self, t: float, step: int, signal_number: int):
+        super().__init__(f"interrupted after step {step} (t = {t:.6g} s)")
+        self.t, self.step, self.signal_number = t, step, signal_number
+
+
+def simulate(problem, on_output=None, log=print, progress=None, resume: dict | None = None,
+             on_checkpoint=None, stop_requested=None) -> RunRecord:
+    """Backward Euler from t = 0 (or a checkpoint's loop state `resume`) to t_end.
+
+    After each accepted step: `progress.update(t, steps, retries)` (progress.Progress),
+    `on_output(t)` at output steps, `on_checkpoint(loop_state)` every
+    `output.checkpoint_every` steps, after output steps and at the end, and
+    `stop_requested()` (collective: a signal number, or 0) which, if set, checkpoints and
+    raises Interrupted. A step that fails (no convergence, a non-finite value, a failed
+    linear solve) is retried from the same committed state with half the step; SolverError
+    once dt is at its floor.
     """
     scene = problem.scene
     stepper = TimeStepper(scene.time, scene.output.times)
@@ -608,6 +621,17 @@ def simulate(problem, on_output=None, log=print, progress=None) -> RunRecord:
     history, start, t, step, retries = [], timer.perf_counter(), 0.0, 0, 0
     continuation = False  # this step goes by continuation (see the retries below)
     pending_outputs = sorted(scene.output.times)
+    if resume is not None:
+        history = [dict(row, norms=tuple(row["norms"])) for row in resume["history"]]
+        t, step, retries = resume["t"], resume["step"], resume["retries"]
+        stepper.dt, stepper.good_steps = resume["dt"], resume["good_steps"]
+        pending_outputs = [x for x in pending_outputs if x > t + 1e-9 * stepper.dt]
+
+    def loop_state() -> dict:
+        return {"t": t, "step": step, "retries": retries, "dt": stepper.dt,
+                "good_steps": stepper.good_steps,
+                "history": [dict(row, norms=list(row["norms"])) for row in history]}
+
     try:
         while not stepper.finished(t):
             dt = stepper.propose(t, problem.convection_cfl_per_second())
@@ -667,6 +691,15 @@ def simulate(problem, on_output=None, log=print, progress=None) -> RunRecord:
                 due = True
             if on_output is not None and (due or stepper.finished(t)):
                 on_output(t)
+            every = scene.output.checkpoint_every
+            signal_number = stop_requested() if stop_requested is not None else 0
+            if on_checkpoint is not None and (due or stepper.finished(t) or signal_number
+                                              or (every and step % every == 0)):
+                on_checkpoint(loop_state())
+            if signal_number and not stepper.finished(t):
+                stop = Interrupted(t, step, signal_number)
+                stop.history = history
+                raise stop
     finally:
         assemblies = solver.jacobian_assemblies
         factorisations = solver.factorisations.count()
