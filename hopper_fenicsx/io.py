@@ -185,29 +185,38 @@ class FieldWriter:
 
     COMPONENTS = ("xx", "yy", "zz", "xy")
 
+    DATA = "fields"  # the folder of dolfinx's own file pair (one grid per field)
+
     def __init__(self, problem, path: Path, append: bool = False, log=None):
-        """`append`: go on writing a resumed run's file (its mesh is in it already). The
-        file is open only while an output time is written, so that a killed run leaves it
-        whole; one that a kill did damage is set aside (fields-damaged.*) and begun anew."""
+        """`path`: the XDMF a user opens (DIR/fields.xdmf): one mesh, every field, a time
+        series, as ParaView's default reader shows it. dolfinx writes one grid per field
+        into DIR/fields/fields.xdmf and .h5; after each output time rank 0 rewrites `path`
+        over the same data. `append`: go on writing a resumed run's files. They are open
+        only while an output time is written, so a killed run leaves them whole; a pair
+        that a kill did damage is set aside (fields/damaged.*) and begun anew."""
         mesh = problem.mesh
+        comm = mesh.comm
         self.problem, self.path = problem, Path(path)
+        self.data = self.path.parent / self.DATA / self.path.name
+        if comm.rank == 0:
+            self.data.parent.mkdir(exist_ok=True)
+        comm.Barrier()
         if append:
             try:
-                compat.xdmf_file(mesh.comm, self.path, "a").close()
+                compat.xdmf_file(comm, self.data, "a").close()
             except RuntimeError:
-                comm = mesh.comm
                 if comm.rank == 0:
                     for suffix in (".xdmf", ".h5"):
-                        part = self.path.with_suffix(suffix)
+                        part = self.data.with_suffix(suffix)
                         if part.exists():
-                            part.rename(part.with_name(f"fields-damaged{suffix}"))
+                            part.rename(part.with_name(f"damaged{suffix}"))
                 comm.Barrier()
                 if log is not None:
-                    log("fields.xdmf was damaged by the interruption: set aside as "
-                        "fields-damaged.xdmf; the fields from here on are in a new one")
+                    log("the fields' file was damaged by the interruption: set aside as "
+                        "fields/damaged.xdmf; the fields from here on are in a new one")
                 append = False
         if not append:
-            with compat.xdmf_file(mesh.comm, self.path, "w") as file:
+            with compat.xdmf_file(comm, self.data, "w") as file:
                 file.write_mesh(mesh)
         self.velocity = dolfinx.fem.Function(compat.vector_space(mesh, 1), name="velocity")
         cell_space = compat.scalar_space(mesh, "DG", 0)
@@ -241,12 +250,57 @@ class FieldWriter:
                 self.pressure.x.array[:] = -values[:, :3].sum(axis=1) / 3.0
                 functions.append(self.pressure)
         functions += [update() for _, update in self.material_fields]
-        with compat.xdmf_file(self.problem.mesh.comm, self.path, "a") as file:
+        comm = self.problem.mesh.comm
+        with compat.xdmf_file(comm, self.data, "a") as file:
             for function in functions:
                 file.write_function(function, t)
+        if comm.rank == 0:
+            write_combined_xdmf(self.data, self.path)
+        comm.Barrier()
 
     def close(self):
         """Nothing is held open between output times."""
+
+
+def write_combined_xdmf(source: Path, target: Path) -> None:
+    """Rewrite dolfinx's XDMF `source` (a mesh grid, then one temporal collection per
+    function) as `target`: one temporal collection whose grid at each time carries the
+    mesh and every function's attribute, reading the same HDF5 datasets."""
+    import xml.etree.ElementTree as ET
+    root = ET.parse(source).getroot()
+    domain = root.find("Domain")
+    mesh = next(g for g in domain.findall("Grid") if g.get("GridType") == "Uniform")
+    relative = os.path.relpath(source.parent, target.parent)
+
+    def rebased(element):
+        copy = ET.fromstring(ET.tostring(element))
+        for item in copy.iter("DataItem"):
+            if item.get("Format") == "HDF" and item.text:
+                item.text = f"{relative}/{item.text.strip()}"
+        return copy
+
+    times: dict[str, list] = {}
+    for collection in domain.findall("Grid"):
+        if collection.get("CollectionType") != "Temporal":
+            continue
+        for grid in collection.findall("Grid"):
+            value = grid.find("Time").get("Value")
+            times.setdefault(value, []).extend(grid.findall("Attribute"))
+    out_root = ET.Element("Xdmf", {"Version": root.get("Version", "3.0")})
+    out_domain = ET.SubElement(out_root, "Domain")
+    series = ET.SubElement(out_domain, "Grid", {"Name": "fields", "GridType": "Collection",
+                                                "CollectionType": "Temporal"})
+    for value in sorted(times, key=float):
+        grid = ET.SubElement(series, "Grid", {"Name": "fields", "GridType": "Uniform"})
+        grid.append(rebased(mesh.find("Topology")))
+        grid.append(rebased(mesh.find("Geometry")))
+        ET.SubElement(grid, "Time", {"Value": value})
+        for attribute in times[value]:
+            grid.append(rebased(attribute))
+    ET.indent(out_root)
+    temporary = target.with_name(target.name + ".tmp")
+    ET.ElementTree(out_root).write(temporary, encoding="unicode", xml_declaration=True)
+    os.replace(temporary, target)
 
 
 def reaction_rows(problem, t: float) -> list[dict]:

@@ -157,4 +157,4 @@ def test_absurd_step_fails_cleanly(tmp_path, run_cli, comm):
     assert all(h["converged"] == 0 for h in history)
     rows = read_csv(failed / "wall_pressure.csv")  # the filled state, readable
     assert {r["time"] for r in rows} == {0.0} and len(rows) > 50
-    assert (failed / "fields.xdmf").exists() and (failed / "fields.h5").exists()
+    assert (failed / "fields.xdmf").exists() and (failed / "fields" / "fields.h5").exists()

@@ -32,7 +32,7 @@ def stations(rows, wall, t):
 def test_output_contract(filled):
     _, result, rows = filled
     out = result.directory
-    for name in ("scene.toml", "fields.xdmf", "fields.h5", "wall_pressure.csv", "history.csv",
+    for name in ("scene.toml", "fields.xdmf", "fields/fields.h5", "wall_pressure.csv", "history.csv",
                  "summary.json", "figures/wall_pressure.png"):
         assert (out / name).exists(), name
     assert list(rows[0])[:7] == ["time", "wall", "x", "y", "s", "p_n", "tau"]

@@ -234,7 +234,7 @@ def test_xdmf_writes_the_total_and_the_viscous_stress(tmp_path, viscosity):
     text = (result.directory / "fields.xdmf").read_text()
     assert 'Name="stress_xx"' in text and 'Name="mean_pressure"' in text
     assert ('Name="viscous_stress_xx"' in text) == (viscosity > 0)
-    with h5py.File(result.directory / "fields.h5") as h5:
+    with h5py.File(result.directory / "fields" / "fields.h5") as h5:
         def field(name):
             (values,) = h5["Function"][name].values()
             return np.asarray(values).ravel()
