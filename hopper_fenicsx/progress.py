@@ -65,8 +65,8 @@ class Progress:
     def close(self) -> None:
         """The final state: the live line ends, a log gets its last line."""
         if self.live:
-            if self.shown:
-                self._write("\r\x1b[K" + self.line(), "\n")
+            if self.shown:  # the line on screen is the last update's: end it there
+                self._write("", "\n")
         else:
             self._write(self.line(), "\n")
         self.shown = False

@@ -22,8 +22,9 @@ def test_two_ranks_match_serial(tmp_path, run_cli):
     difference = np.max(np.abs(p_parallel - p_serial)) / np.max(np.abs(p_serial))
     assert difference < 1e-6
     # Rank 0 alone prints: the final progress line and the summary line appear once.
+    # (mpirun gives the ranks a terminal, so there the progress line is redrawn in place.)
     for log in (results[0][1], results[2][1]):
-        lines = log.splitlines()
+        lines = log.replace("\x1b[K", "").splitlines()
         assert sum(l.startswith("fill: 100.0%  t = 1 / 1 s  step 10") for l in lines) == 1
         assert sum(l.startswith("fill: 10 steps (0 retries)") for l in lines) == 1
 
