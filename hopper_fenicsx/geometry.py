@@ -301,47 +301,20 @@ def write_msh(geom: BinHopper, path, verbose: bool = False) -> Path:
     be called repeatedly.  Meshing options set by `build_model` stay set in a
     caller's session.  Returns the path.
     """
-    gmsh = _gmsh()
     path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    owns = not _gmsh_initialized()
-    if owns:
-        gmsh.initialize(readConfigFiles=False)
-    try:
-        terminal = gmsh.option.getNumber("General.Terminal")
-        caller_model = gmsh.model.getCurrent()
-        build_model(geom, name=path.stem, verbose=verbose)
-        try:
-            gmsh.model.mesh.generate(2)
-            gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
-            gmsh.option.setNumber("Mesh.Binary", 0)
-            gmsh.write(str(path))
-        finally:
-            gmsh.model.remove()
-            if not owns:
-                if caller_model in gmsh.model.list():
-                    gmsh.model.setCurrent(caller_model)
-                gmsh.option.setNumber("General.Terminal", terminal)
-    finally:
-        if owns:
-            gmsh.finalize()
-    return path
+    return _write_model(path, lambda: build_model(geom, name=path.stem, verbose=verbose))
 
 
 def write_polygon_msh(vertices, edges, size: float, path) -> Path:
     """Mesh a simple polygon (a scene's mesh.polygon) with cells of about `size` and write
-    it to `path`: the surface is the physical group "body", edge i (vertex i to i + 1) the
-    line group edges[i] (edges with one name form one group). gmsh stays non-interactive
-    and quiet; its session is the caller's if it has one."""
-    gmsh = _gmsh()
+    it to `path`, as write_msh does: the surface is the physical group "body", edge i
+    (vertex i to i + 1) the line group edges[i] (edges with one name form one group).
+    gmsh stays non-interactive and quiet."""
     path = Path(path)
-    owns = not _gmsh_initialized()
-    if owns:
-        gmsh.initialize(readConfigFiles=False)
-    try:
-        terminal = gmsh.option.getNumber("General.Terminal")
+
+    def build():
+        gmsh = _gmsh()
         gmsh.option.setNumber("General.Terminal", 0)
-        caller_model = gmsh.model.getCurrent()
         gmsh.model.add(path.stem)
         geo = gmsh.model.geo
         points = [geo.addPoint(float(x), float(y), 0.0, float(size)) for x, y in vertices]
@@ -358,15 +331,34 @@ def write_polygon_msh(vertices, edges, size: float, path) -> Path:
         for key, value in {"Mesh.Algorithm": 6, "Mesh.RandomSeed": 1, "General.NumThreads": 1,
                            "Mesh.SaveAll": 0, "Mesh.ElementOrder": 1}.items():
             gmsh.option.setNumber(key, value)
-        gmsh.model.mesh.generate(2)
-        path.parent.mkdir(parents=True, exist_ok=True)
-        gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
-        gmsh.option.setNumber("Mesh.Binary", 0)
-        gmsh.write(str(path))
-        gmsh.model.remove()
-        if caller_model and caller_model in gmsh.model.list():
-            gmsh.model.setCurrent(caller_model)
-        gmsh.option.setNumber("General.Terminal", terminal)
+
+    return _write_model(path, build)
+
+
+def _write_model(path: Path, build) -> Path:
+    """gmsh session around `build()` (which adds and makes current one model): mesh that
+    model in 2-D, write it as ASCII .msh 4.1, remove it, and leave a caller's session (its
+    current model, its terminal setting) as it was."""
+    gmsh = _gmsh()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    owns = not _gmsh_initialized()
+    if owns:
+        gmsh.initialize(readConfigFiles=False)
+    try:
+        terminal = gmsh.option.getNumber("General.Terminal")
+        caller_model = gmsh.model.getCurrent()
+        build()
+        try:
+            gmsh.model.mesh.generate(2)
+            gmsh.option.setNumber("Mesh.MshFileVersion", 4.1)
+            gmsh.option.setNumber("Mesh.Binary", 0)
+            gmsh.write(str(path))
+        finally:
+            gmsh.model.remove()
+            if not owns:
+                if caller_model in gmsh.model.list():
+                    gmsh.model.setCurrent(caller_model)
+                gmsh.option.setNumber("General.Terminal", terminal)
     finally:
         if owns:
             gmsh.finalize()
