@@ -301,6 +301,14 @@ def viscous_stress(v, mu):
     return 2 * mu * (d - ufl.tr(d) / 3 * ufl.Identity(2))
 
 
+def _needs_step_viscosity(scene) -> bool:
+    """Non-associated Mohr-Coulomb (psi < phi), where the rate-independent step loses
+    ellipticity; associated flow (psi = phi) converged without it on every mesh tried."""
+    material = scene.material
+    return (material.model == "mohr_coulomb" and material.psi < material.phi
+            and scene.solver.step_viscosity > 0)
+
+
 def bulk_terms(ctx: FormContext, material, scene) -> dict:
     """Cell terms of the residual, by name; a scene gets only the ones it needs."""
     w, rho = ctx.w, scene.material.rho
@@ -308,6 +316,16 @@ def bulk_terms(ctx: FormContext, material, scene) -> dict:
     if scene.material.viscosity > 0:
         terms["viscous"] = ufl.inner(viscous_stress(ctx.v, scene.material.viscosity),
                                      ufl.grad(w)) * ctx.dx
+    if scene.loading.quasi_static and _needs_step_viscosity(scene):
+        # A dashpot on the step's change of velocity, viscosity step_viscosity * E * dt. A
+        # quasi-static step of rate-independent non-associated Mohr-Coulomb (psi < phi) has
+        # lost ellipticity at first yield (Rudnicki and Rice), and on fine meshes its
+        # discrete equations had no solution Newton could reach (the fill at mesh_size
+        # 0.0175 and 0.0125); mu / (E dt) = 1e-2, the ratio the paper's viscosity has at the
+        # discharge's dt, makes those steps solvable. The term vanishes where the velocity
+        # holds from one step to the next: at rest, and in a steady quasi-static flow.
+        terms["step_viscosity"] = scene.solver.step_viscosity * ctx.E * ctx.dt * ufl.inner(
+            ufl.grad(ctx.v - ctx.v_n), ufl.grad(w)) * ctx.dx
     if not scene.loading.quasi_static:
         terms["inertia"] = rho * ctx.inverse_dt * ufl.dot(ctx.v - ctx.v_n, w) * ctx.dx
         terms["momentum_convection"] = rho * ufl.dot(ufl.grad(ctx.v) * ctx.v, w) * ctx.dx

@@ -219,13 +219,19 @@ class Problem:
         self.ctx.gravity.value[:] = (0.0, -loading.gravity_at(t))
         # Quasi-static: the velocity is the response to the load's rate, so the step's
         # predictor is v^n scaled by this step's gravity rate over the last one's: v^n while
-        # it ramps, zero in the first step after the ramp (the response stops with the load),
+        # it ramps, zero in the first step after the ramp (the response stops with the load;
+        # with the step viscosity, its relaxation),
         # and v^n again while gravity holds (a motion driven by the boundaries goes on).
         # Dynamic: v^n, the paper's initial iterate.
         rate = (loading.gravity_at(t) - loading.gravity_at(t - dt)) / dt
         if loading.quasi_static:
             previous = self._load_rate
             self.predictor_scale = rate / previous if previous else 1.0
+            if self.predictor_scale == 0 and "step_viscosity" in self.terms:
+                # What is left once the load holds is the dashpot's relaxation, which takes
+                # a linear body's velocity to r / (1 + r) of v^n in a step (forms.bulk_terms).
+                r = self.scene.solver.step_viscosity
+                self.predictor_scale = r / (1.0 + r)
         self._pending_load_rate = rate
         for boundary in self.boundaries:
             boundary.update(t)

@@ -310,6 +310,10 @@ class SolverSpec:
     atol: float = 1e-9
     divergence_factor: float = 1e6  # a residual this many times the first one diverges
     penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
+    # Quasi-static Mohr-Coulomb scenes: a dashpot of viscosity step_viscosity * E * dt on
+    # the step's change of velocity, which makes the rate-independent step solvable on any
+    # mesh (forms.bulk_terms); 0: none, the step's own equations.
+    step_viscosity: float = 1e-2
     petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
 
     def __post_init__(self):
@@ -330,6 +334,8 @@ class SolverSpec:
         _require(self.divergence_factor > 1, "solver.divergence_factor",
                  f"must be > 1, got {self.divergence_factor}")
         _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
+        _require(0 <= self.step_viscosity <= 1, "solver.step_viscosity",
+                 f"must lie in [0, 1], got {self.step_viscosity}")
 
 
 @dataclass(frozen=True)

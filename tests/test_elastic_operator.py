@@ -30,7 +30,8 @@ def exact_velocity(x):
 def scene_with(terms: str):
     dynamic = terms == "dynamic"
     return types.SimpleNamespace(
-        material=types.SimpleNamespace(rho=RHO, viscosity=VISCOSITY if dynamic else 0.0),
+        material=types.SimpleNamespace(model="elastic", rho=RHO,
+                                       viscosity=VISCOSITY if dynamic else 0.0),
         loading=types.SimpleNamespace(gravity=0.0, quasi_static=not dynamic))
 
 

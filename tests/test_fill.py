@@ -65,16 +65,20 @@ def test_newton_bookkeeping_and_quadratic_end(filled):
 
 
 def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
-    """The fill yields along the walls and the hopper, not in the bin's core."""
+    """The fill yields along the walls and the hopper, not in the bin's core: where it
+    flowed plastically (equivalent plastic strain > 0). Not the current `yielded` flag: after
+    the hold, the step viscosity's relaxation has unloaded those points to within 1% of the
+    yield surface (measured: 44% of the near-wall points on it at the end of filling, none
+    within 1e-6 and 19% within 1e-3 after holding for 1 s)."""
     _, result, _ = filled
     problem = result.problem
-    yielded = problem.material.yielded
+    plastic = problem.material.plastic_strain
     X = ufl.SpatialCoordinate(problem.mesh)
     # The scalar and the 4-value quadrature spaces number their points alike.
     x = compat.quadrature_values(
         dolfinx.fem.Expression(ufl.as_vector([X[0], X[1], 0.0, 0.0]),
                                compat.quadrature_points(problem.mesh, 2)), problem.ctx.Q)
-    flags = yielded.x.array
+    flags = (plastic.x.array > 0).astype(float)
     geometry = problem.scene.geometry
     core = (np.abs(x[:, 0]) < 0.2) & (x[:, 1] > geometry.transition_y + 0.5) \
         & (x[:, 1] < geometry.top_y - 0.5)
@@ -164,3 +168,24 @@ def test_filled_state_is_static(filled):
         scale = np.max(np.abs(before["p_n"]))
         assert np.max(np.abs(after["p_n"] - before["p_n"])) < 1e-2 * scale
         assert np.max(np.abs(after["v_t"])) < 1e-6 * np.max(np.abs(before["v_t"]))
+
+
+def test_step_viscosity_leaves_the_filled_state_unchanged(filled, shared_dir, comm):
+    """The dashpot on the change of velocity (solver.step_viscosity) acts only while the
+    velocity changes: the filled state carries the same wall pressures as the
+    rate-independent steps (step_viscosity = 0, which this mesh can still solve) to 1%
+    of the largest (measured 0.5% at worst in the nodal values, 0.05% in the facet
+    means), and once gravity holds no force of its own."""
+    _, result, rows = filled
+    plain = load_scene("fill", [f"time.t_end={HOLD_END}", f"output.times=[{FILL_END}]",
+                                "solver.step_viscosity=0"])
+    other = run_scene(plain, shared_dir / "fill-no-step-viscosity", comm, quiet=True)
+    assert "step_viscosity" in result.summary["terms"]
+    assert "step_viscosity" not in other.summary["terms"]
+    others = read_csv(other.directory / "wall_pressure.csv")
+    for wall in ("bin_wall", "hopper_wall"):
+        for t in (FILL_END, HOLD_END):
+            (xa, pa), (xb, pb) = (station_pressures(r, wall, t) for r in (rows, others))
+            assert xa == xb
+            assert np.max(np.abs(pa - pb)) < 1e-2 * np.max(np.abs(pb))
+    assert result.summary["equilibrium_error"] < 1e-9

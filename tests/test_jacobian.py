@@ -63,12 +63,12 @@ def smooth_field(problem, scale: float):
     return vec
 
 
-def state(problem, solver):
+def state(problem, solver, amplitude: float = 0.5):
     """The iterate the Jacobian is taken at: v^n plus a flow-sized perturbation."""
     x = compat.petsc_vec(problem.v_n).copy()
     speed = max(problem.comm.allreduce(np.abs(problem.v_n.x.array).max(initial=0.0),
                                        op=MPI.MAX), 1e-3)
-    x.axpy(1.0, smooth_field(problem, 0.5 * speed))
+    x.axpy(1.0, smooth_field(problem, amplitude * speed))
     compat.set_bc(x, problem.bcs)
     return x, speed
 
@@ -120,8 +120,23 @@ def composition(problem, comm):
 
 
 def test_jacobian_is_the_derivative_of_the_residual(step_solver, comm):
+    """At three iterates (perturbations 0.3, 0.5 and 0.7 of the flow speed): a point that
+    happens to lie within eps of a switch (yield, apex, stick/slip) crosses it, and the
+    remainder stays flat until eps is below that distance, then falls to rounding (seen
+    once, at 0.5: 6e-4 down to eps = 4e-6, 1e-9 below). That is the state's accident,
+    not the Jacobian's error, which would leave the remainder flat at every eps: so every
+    iterate must end below 1e-7, and two of the three must show the clean rate at all eps."""
     problem, solver = step_solver
-    x, speed = state(problem, solver)
+    clean = 0
+    for amplitude in (0.3, 0.5, 0.7):
+        rates, remainders, counts = taylor_rates(problem, solver, comm, amplitude)
+        assert remainders[-1] < 1e-7, (amplitude, remainders)
+        clean += rates.min() > 0.8
+    assert clean >= 2, (rates, remainders, counts)
+
+
+def taylor_rates(problem, solver, comm, amplitude):
+    x, speed = state(problem, solver, amplitude)
     w = smooth_field(problem, speed)
     quasi_static_matrix = problem.scene.loading.quasi_static and not solver.krylov
     if quasi_static_matrix:
@@ -152,8 +167,7 @@ def test_jacobian_is_the_derivative_of_the_residual(step_solver, comm):
     # eps^2), a factor 4 for each factor 4 in eps; a frozen, elastic or floored tangent
     # leaves it flat (measured: 4e-6 at every eps with the apex floor in the discharge).
     rates = np.log(remainders[:-1] / remainders[1:]) / np.log(4)
-    assert remainders[-1] < 1e-7, remainders
-    assert rates.min() > 0.8, rates
+    return rates, remainders, counts
 
 
 def test_apex_floor_is_the_only_inexactness_of_the_quasi_static_matrix(committed, comm):

@@ -126,8 +126,12 @@ def test_cohesive_block_squeezed_to_collapse(shared_dir, comm, psi):
     elastic = reactions(result, 0.1)["top"]["F_normal"]
     assert elastic == pytest.approx(material.E / (1 - material.nu ** 2) * strain * width,
                                     rel=5e-3)
-    # Collapsed: the plate's force stays at the strength while the block flows.
-    for t in (0.3, 0.5, scene.time.t_end):
+    # Collapsed: the plate's force stays at the strength while the block flows. With
+    # psi < phi the step viscosity relaxes the change of mechanism at collapse (about
+    # 0.21 s) over a few steps: 9e-4 above the strength at 0.3 s, 4e-7 at 0.5 s.
+    assert reactions(result, 0.3)["top"]["F_normal"] == pytest.approx(strength * width,
+                                                                      rel=2e-3)
+    for t in (0.5, scene.time.t_end):
         top = reactions(result, t)["top"]
         assert top["F_normal"] == pytest.approx(strength * width, rel=1e-6)
     assert result.summary["retries"] == 0

@@ -15,13 +15,21 @@ def terms_of(overrides, **boundaries):
 
 
 def test_fill_terms():
-    assert terms_of([]) == {"stress", "gravity", "wall_normal:bin_wall", "wall_friction:bin_wall",
-                            "wall_normal:hopper_wall", "wall_friction:hopper_wall"}
+    assert terms_of([]) == {"stress", "step_viscosity", "gravity", "wall_normal:bin_wall",
+                            "wall_friction:bin_wall", "wall_normal:hopper_wall",
+                            "wall_friction:hopper_wall"}
+
+
+@pytest.mark.parametrize("overrides", [["solver.step_viscosity=0"], ["material.model=elastic"],
+                                       ["loading.quasi_static=false"]])
+def test_step_viscosity_only_where_a_quasi_static_yield_needs_it(overrides):
+    """An elastic or a dynamic scene is well posed without it, and 0 switches it off."""
+    assert "step_viscosity" not in terms_of(overrides)
 
 
 def test_frictionless_walls_and_no_gravity_leave_their_terms_out():
     names = terms_of(["boundaries.hopper_wall.mu_w=0", "loading.gravity=0"], bin_wall=Slip())
-    assert names == {"stress", "wall_normal:bin_wall", "wall_normal:hopper_wall"}
+    assert names == {"stress", "step_viscosity", "wall_normal:bin_wall", "wall_normal:hopper_wall"}
 
 
 def test_surcharge_adds_a_traction_term():
