@@ -173,3 +173,28 @@ def apply_lifting(b, forms, bcs, x0, scale: float):
 
 def xdmf_file(comm, path: str, mode: str = "w"):
     return dolfinx.io.XDMFFile(comm, str(path), mode)
+
+
+def unused_petsc_options() -> list[str] | None:
+    """Names (without the dash) in PETSc's global options database that no object has
+    read yet; None where this cannot be told. petsc4py (3.18 and 3.22) does not wrap
+    PetscOptionsLeftGet, so it is called through ctypes on the libpetsc already loaded
+    into this process (PetscInt is 32-bit in both Debians' builds)."""
+    import ctypes
+    try:
+        with open("/proc/self/maps") as maps:
+            paths = {line.split()[-1] for line in maps if "/libpetsc" in line}
+        path = next(p for p in sorted(paths) if ".so" in p)
+        lib = ctypes.CDLL(path)
+        count = ctypes.c_int(0)
+        names = ctypes.POINTER(ctypes.c_char_p)()
+        values = ctypes.POINTER(ctypes.c_char_p)()
+        if lib.PetscOptionsLeftGet(None, ctypes.byref(count), ctypes.byref(names),
+                                   ctypes.byref(values)):
+            return None
+        left = [names[i].decode() for i in range(count.value)]
+        lib.PetscOptionsLeftRestore(None, ctypes.byref(count), ctypes.byref(names),
+                                    ctypes.byref(values))
+        return left
+    except (OSError, StopIteration, AttributeError, ValueError):
+        return None

@@ -6,6 +6,7 @@ line every `interval` seconds and one at the end. Messages (a retried step) go a
 """
 from __future__ import annotations
 
+import os
 import sys
 import time
 
@@ -19,12 +20,27 @@ def _duration(seconds: float) -> str:
     return f"{minutes} min {seconds:02d} s" if minutes else f"{seconds} s"
 
 
+def watched(stream) -> bool:
+    """Whether a person watches `stream`: a terminal. Under mpirun every rank's stdout is a
+    pseudo-terminal of mpirun's, even when mpirun's own output goes to a file or a pipe, so
+    there it is mpirun's stdout that decides (its parent's, on Linux)."""
+    if not stream.isatty():
+        return False
+    if "OMPI_COMM_WORLD_SIZE" not in os.environ and "PMI_SIZE" not in os.environ:
+        return True
+    try:
+        target = os.readlink(f"/proc/{os.getppid()}/fd/1")
+    except OSError:
+        return True
+    return target.startswith(("/dev/pts/", "/dev/tty"))
+
+
 class Progress:
     def __init__(self, label: str, t_end: float, stream=None, interval: float = 10.0,
                  live: bool | None = None, clock=time.monotonic):
         self.label, self.t_end = label, t_end
         self.stream = stream or sys.stdout
-        self.live = self.stream.isatty() if live is None else live
+        self.live = watched(self.stream) if live is None else live
         self.interval, self.clock = interval, clock
         self.start = self.last_print = clock()
         self.state = (0.0, 0, 0)  # (t, steps, retries)

@@ -240,7 +240,11 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         log = progress.message  # a retry's line goes above the live progress line
     _arm(stop_requested)  # after every mesh read (see StopOnSignals)
     try:
+        shout = _rank0_print(comm)  # a warning is shown even with -q; -q has no live line
         record = simulate(problem, on_output=on_output, log=log, progress=progress,
+                          warn=lambda line: (progress.message if progress is not None else
+                                             lambda text: shout(text, file=sys.stderr))(
+                                                 f"warning: {line}"),
                           resume=loop, on_checkpoint=on_checkpoint,
                           stop_requested=stop_requested)
         if progress is not None:

@@ -500,6 +500,14 @@ class StepSolver:
             self._set_iterate(self.x)
             self._have_jacobian = False  # SNES's first iteration assembles with the branches
 
+    def unused_user_options(self) -> list[str]:
+        """The `solver.petsc` options that no PETSc object of this solver has read (after
+        a solve: a misspelt name, or one for a type not in use); [] where PETSc cannot
+        tell."""
+        left = set(compat.unused_petsc_options() or ())
+        user = parse_petsc_options(self.problem.scene.solver.petsc)
+        return [key for key in user if self.options.prefix + key in left]
+
     def diagnose(self) -> str:
         """Where the last iterate's residual sits: its share on each boundary's nodes and in
         the interior, and the node that carries the most, with its coordinates (a line for
@@ -602,14 +610,15 @@ class Interrupted(Exception):
 
 
 def simulate(problem, on_output=None, log=print, progress=None, resume: dict | None = None,
-             on_checkpoint=None, stop_requested=None) -> RunRecord:
+             on_checkpoint=None, stop_requested=None, warn=None) -> RunRecord:
     """Backward Euler from t = 0 (or a checkpoint's loop state `resume`) to t_end.
 
     After each accepted step: `progress.update(t, steps, retries)` (progress.Progress),
     `on_output(t)` at output steps, `on_checkpoint(loop_state)` every
     `output.checkpoint_every` steps, after output steps and at the end, and
     `stop_requested()` (collective: a signal number, or 0) which, if set, checkpoints and
-    raises Interrupted. A step that fails (no convergence, a non-finite value, a failed
+    raises Interrupted. `warn(line)` (default: `log`) reports what a user must see even
+    when the log is silenced: `solver.petsc` options no PETSc object read. A step that fails (no convergence, a non-finite value, a failed
     linear solve) is retried from the same committed state with half the step; SolverError
     once dt is at its floor.
     """
@@ -657,7 +666,7 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
                 retries += 1
                 where = (f"step {step + 1} (t = {t + dt:.6g} s, dt = {dt:.3g} s) did not "
                          f"converge: {result.reason} after {result.iterations} iterations, "
-                         f"residual {result.residual:.3e}")
+                         f"residual {result.residual:.3e} ({solver.diagnose()})")
                 # Quasi-static: the same step again by continuation first (a smaller step
                 # of a homogeneous problem, like the first step of a fill, is no easier);
                 # dynamic: half the step first (its predictor v^n gets closer), and
@@ -673,12 +682,17 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
                     norms = ", ".join(f"{n:.2e}" for n in result.norms[-6:])
                     error = SolverError(f"{where}; dt reached its floor "
                                         f"{scene.time.dt_floor:.3g} s after {retries} retries; "
-                                        f"{solver.diagnose()}; last residuals {norms}")
+                                        f"last residuals {norms}")
                     error.history, error.last_good_time = history, t
                     raise error
                 log(f"{where}; retrying with dt = {stepper.dt:.3g} s")
                 continue
             continuation = False
+            if step == 0 and scene.solver.petsc:
+                unused = solver.unused_user_options()
+                if unused:
+                    (warn or log)(f"solver.petsc: {' '.join('-' + key for key in unused)} not used by "
+                        "any PETSc object of this run (misspelt, or for a type not in use)")
             problem.commit()
             step, t = step + 1, t + dt
             stepper.accepted()

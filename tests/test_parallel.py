@@ -22,7 +22,7 @@ def test_two_ranks_match_serial(tmp_path, run_cli):
     difference = np.max(np.abs(p_parallel - p_serial)) / np.max(np.abs(p_serial))
     assert difference < 1e-6
     # Rank 0 alone prints: the final progress line and the summary line appear once.
-    # (mpirun gives the ranks a terminal, so there the progress line is redrawn in place.)
+    # (mpirun gives the ranks a terminal, but its own stdout is a pipe here: the log form.)
     for log in (results[0][1], results[2][1]):
         lines = log.replace("\x1b[K", "").splitlines()
         assert sum(l.startswith("fill: 100.0%  t = 1 / 1 s  step 10") for l in lines) == 1

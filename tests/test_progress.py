@@ -2,6 +2,8 @@
 and every `interval` seconds in a log."""
 import io
 
+import pytest
+
 from hopper_fenicsx.progress import Progress
 
 
@@ -52,3 +54,27 @@ def test_a_terminal_gets_one_live_line_and_messages_above_it():
     shown = text.split("\r\x1b[K")
     assert shown[2] == "step 2 did not converge; retrying\n" + shown[1]  # redrawn after it
     assert shown[-1].startswith("fill:  20.0%") and shown[-1].endswith("retries 1\n")
+
+
+class _Terminal:
+    def isatty(self):
+        return True
+
+
+@pytest.mark.parametrize("environment, parent_stdout, live", [
+    ({}, "pipe:[7]", True),  # not under mpirun: the stream itself decides
+    ({"OMPI_COMM_WORLD_SIZE": "2"}, "/dev/pts/3", True),  # mpirun on a terminal
+    ({"OMPI_COMM_WORLD_SIZE": "2"}, "pipe:[7]", False),  # mpirun ... | tee log
+    ({"OMPI_COMM_WORLD_SIZE": "2"}, "/home/user/run.log", False),  # mpirun ... > run.log
+])
+def test_under_mpirun_the_live_line_follows_mpiruns_own_stdout(monkeypatch, environment,
+                                                                parent_stdout, live):
+    """Every rank's stdout is a pseudo-terminal under mpirun; a redirected mpirun gets the
+    log form, not carriage returns in its file."""
+    from hopper_fenicsx import progress
+    for name in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"):
+        monkeypatch.delenv(name, raising=False)
+    for name, value in environment.items():
+        monkeypatch.setenv(name, value)
+    monkeypatch.setattr(progress.os, "readlink", lambda path: parent_stdout)
+    assert progress.watched(_Terminal()) is live

@@ -229,3 +229,14 @@ def test_solvers_in_one_process_do_not_share_options():
         assert second.snes.getKSP().getPC().getType() == "lu"
     finally:
         second.destroy()
+
+
+def test_an_unused_petsc_option_is_named(tmp_path, capsys):
+    """A misspelt option is read by no PETSc object: the run says so (even with -q) rather
+    than ignoring it; the options it did use are not named."""
+    status, err = run(capsys, polygon_scene(tmp_path), "-o", tmp_path / "o",
+                      "--petsc=-snes_linesearch_maxstep 1e8 -snes_linesearch_mxstep 1e8")
+    assert status == 0, err
+    named = [line for line in err if "not used by any PETSc object" in line]
+    assert len(named) == 1 and "-snes_linesearch_mxstep" in named[0], err
+    assert "-snes_linesearch_maxstep " not in named[0] + " "
