@@ -115,9 +115,11 @@ def _preceding_scene(scene: Scene) -> Scene | None:
     # The initial state belongs to this scene's bin and material: the preceding scene runs
     # on this scene's mesh, with its material (but its own viscosity: a quasi-static fill's
     # velocity is a loading rate, not a flow), and keeps its own loading, walls and solver.
+    # The state is laid out on this scene's spaces: the velocity degree carries over too.
     material = dataclasses.replace(scene.material, viscosity=first.material.viscosity)
+    solver = dataclasses.replace(first.solver, degree=scene.solver.degree)
     return first.replace(geometry=scene.geometry, mesh=scene.mesh, material=material,
-                         base_dir=scene.base_dir)
+                         solver=solver, base_dir=scene.base_dir)
 
 
 def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,

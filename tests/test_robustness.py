@@ -169,6 +169,16 @@ def test_discharge_with_larger_steps(shared_dir, comm, dt, iterations, retries):
     assert end["p_n_facet"][low].mean() < 0.9 * start["p_n_facet"][low].mean()
 
 
+def test_discharge_with_p1_velocities(shared_dir, comm):
+    """The preceding fill runs on the discharge's own spaces (it once kept P2 and the state
+    did not fit): the P1 fill at t = 0 is Janssen's, and the gate opens."""
+    scene, result = run(shared_dir, comm, "discharge",
+                        ["solver.degree=1", "time.t_end=0.01", "output.times=[]"], "p1-discharge")
+    assert janssen_band_error(scene, wall_rows(result, "bin_wall", 0.0)) < 0.10
+    history = [h for h in read_csv(result.directory / "history.csv") if h["converged"] == 1]
+    assert 0 < history[0]["discharge_rate"] < history[-1]["discharge_rate"]
+
+
 def test_fill_with_p1_velocities(shared_dir, comm):
     scene, result = run(shared_dir, comm, "fill", ["solver.degree=1"], "fill-p1")
     stations = wall_rows(result, "bin_wall", scene.time.t_end)
