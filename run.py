@@ -1,5 +1,6 @@
 #!/usr/bin/python3
-"""Command line: run.py SCENE [-o DIR] [--set KEY=VALUE ...] [--petsc "..."]."""
+"""Command line: run.py SCENE [-o DIR] [--set KEY=VALUE ...] [--petsc "..."], or
+run.py study NAME [...] (hopper_fenicsx.studies: work-precision)."""
 import sys
 
 from hopper_fenicsx.runner import main

@@ -355,6 +355,10 @@ def _fast_fraction(steps: list[dict], below: float = 0.01) -> float:
 
 
 def main(argv=None) -> int:
+    given = list(sys.argv[1:] if argv is None else argv)
+    if given[:1] == ["study"]:  # run.py study NAME ...: hopper_fenicsx.studies
+        from .studies import main as study_main
+        return study_main(given[1:])
     parser = argparse.ArgumentParser(
         prog="run.py", description="Simulate granular filling/discharge of a bin-hopper.")
     parser.add_argument("scene", help=f"a scene file or a built-in scene "

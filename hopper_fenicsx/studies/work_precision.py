@@ -1,0 +1,684 @@
+"""Work-precision study: what the wall pressures' error is, and what a given error costs.
+
+    run.py study work-precision [SCENE] -o DIR [--study STUDY.toml] [--quick]
+    mpirun -n 2 /usr/bin/python3 run.py study work-precision -o results/work-precision
+
+From Python: `run_study(spec, directory, comm)` with `StudySpec` (or `load_study`).
+
+The scene (the discharge by default) runs over a window (t_end 0.3 s, outputs at 0.05, 0.1
+and 0.3 s) once for each setting of one knob, the others at their base values:
+
+- "h": the mesh size (P2), at the base dt; its reference is the finest mesh.
+- "P1": the mesh sizes again with P1 velocities, against the same P2 reference.
+- "dt": the time step, on the base mesh; its reference is the smallest dt.
+- "rtol": the nonlinear tolerance; its reference is the tightest (the solver's noise).
+- "mode": the paper's frozen Jacobian (with its Krylov acceleration) against Newton.
+
+So a family's error is one discretisation error with the others held: the spatial error at
+the base dt, the temporal error on the base mesh. The default's error is stated as both, and
+their sum bounds it. Error measures (each relative to the reference's largest value of that
+quantity on that wall, the larger over the output times, the two sides of a full model
+averaged first):
+
+- `profile_W`: RMS along wall W of the facet-mean normal pressure, without the 5% of the wall
+  next to each end (the singular corners, reported apart as `corner_W`);
+- `segment_normal_W`, `segment_shear_W`: the worst of the normal and shear forces on ten
+  equal segments of W (what a wall is designed to);
+- `resultant_normal_W`, `resultant_shear_W`: the force on the whole wall;
+- `discharge`: the mass discharged over the window;
+- `janssen_model` (a model error, not a discretisation error): the bin wall's filled
+  pressure against Janssen's over 25-75% of the depth, at t = 0.
+
+Outputs: `study.csv` (a row a run), `work_precision.png`, `convergence.png`, `report.md`,
+and each run's own output folder under `runs/`.
+"""
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import math
+import sys
+import time
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import SceneError, SolverError
+from ..scene import load_scene
+
+FAMILIES = ("h", "P1", "dt", "rtol", "mode")
+SEGMENTS = 10
+CORNER = 0.05  # share of a wall's length next to each end reported apart
+GRID = 2001  # points of the common arc-length grid on which runs are compared
+
+
+@dataclass(frozen=True)
+class StudySpec:
+    scene: str = "discharge"
+    t_end: float = 0.3
+    times: tuple = (0.05, 0.1, 0.3)
+    # Pressures are compared as their mean over the `window` (s) before each time, from
+    # `samples` + 1 outputs: the gate's opening sets the silo ringing at its elastic
+    # fundamental (about 0.04 s here), which backward Euler damps at a rate set by dt.
+    # The instantaneous values are compared too (columns `*_instant`). 0: instantaneous only.
+    window: float = 0.04
+    samples: int = 4
+    mesh_sizes: tuple = (0.05, 0.035, 0.025, 0.0175)
+    # Every output time a multiple of every dt, so that no step is cut to land on one.
+    dts: tuple = (0.01, 0.005, 0.0025, 0.00125)
+    rtols: tuple = (1e-6, 1e-8, 1e-11)
+    p1: bool = True  # the "P1" family
+    frozen: bool = True  # the "mode" family
+    # Base values of the knobs a family holds; 0: the scene's own.
+    mesh_size: float = 0.0
+    dt: float = 0.0
+    overrides: tuple = ()  # --set-style overrides for every run
+
+    def __post_init__(self):
+        def require(ok, name, message):
+            if not ok:
+                raise SceneError(f"study.{name}", message)
+        require(self.t_end > 0, "t_end", f"must be > 0, got {self.t_end}")
+        require(all(0 < t <= self.t_end for t in self.times), "times",
+                f"must lie in (0, t_end = {self.t_end}]")
+        require(list(self.times) == sorted(set(self.times)), "times", "must increase")
+        require(0 <= self.window <= self.times[0], "window",
+                f"must lie in [0, the first time {self.times[0]:g}]")
+        require(self.samples >= 1, "samples", "must be >= 1")
+        for name in ("mesh_sizes", "dts", "rtols"):
+            values = getattr(self, name)
+            require(len(values) >= 2 and all(v > 0 for v in values), name,
+                    "needs two or more values > 0")
+            require(len(set(values)) == len(values), name, "has a value twice")
+
+    @classmethod
+    def from_toml(cls, path: Path, **changes) -> "StudySpec":
+        try:
+            data = tomllib.loads(Path(path).read_text()).get("study", {})
+        except (OSError, tomllib.TOMLDecodeError) as err:
+            raise SceneError("study", f"cannot read {path}: {err}") from None
+        known = {f.name for f in dataclasses.fields(cls)}
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise SceneError(f"study.{unknown[0]}", "is not a study key")
+        data = {k: tuple(v) if isinstance(v, list) else v for k, v in data.items()}
+        return cls(**{**data, **changes})
+
+    @classmethod
+    def quick(cls, scene: str = "discharge") -> "StudySpec":
+        """A grid for the test suite (about a minute on one core): coarse meshes, a short
+        window, no P1, rtol or mode family."""
+        return cls(scene=scene, t_end=0.1, times=(0.05, 0.1), mesh_sizes=(0.1, 0.07, 0.05),
+                   dts=(0.01, 0.005, 0.0025), rtols=(1e-8, 1e-11), p1=False, frozen=False,
+                   mesh_size=0.1, dt=0.0025)
+
+    def sample_times(self) -> list[float]:
+        """Every output time of a run: each comparison time and its window's samples."""
+        found = set()
+        for t in self.times:
+            for k in range(self.samples + 1 if self.window else 1):
+                found.add(round(t - self.window * k / self.samples, 12))
+        return sorted(x for x in found if x > 0)
+
+
+@dataclass(frozen=True)
+class Run:
+    """One run of the study: its knobs and the families it belongs to."""
+    mesh_size: float
+    degree: int
+    dt: float
+    rtol: float
+    mode: str  # "newton" | "frozen"
+    families: tuple = ()
+
+    @property
+    def key(self) -> tuple:
+        return (self.mesh_size, self.degree, self.dt, self.rtol, self.mode)
+
+    @property
+    def name(self) -> str:
+        return (f"h{self.mesh_size:g}-P{self.degree}-dt{self.dt:g}-rtol{self.rtol:g}-"
+                f"{self.mode}")
+
+    def overrides(self) -> list[str]:
+        mode = (["solver.jacobian=frozen", "solver.linear=krylov"]
+                if self.mode == "frozen" else [])
+        return [f"geometry.mesh_size={self.mesh_size}", f"solver.degree={self.degree}",
+                f"time.dt={self.dt}", f"solver.rtol={self.rtol}", *mode]
+
+
+def plan(spec: StudySpec, base) -> list[Run]:
+    """The study's runs, each once, in the order they run (cheap first). `base`: the
+    scene with the study's overrides, whose knobs are the base values."""
+    h0, degree0, dt0, rtol0, mode0 = base_key(spec, base)
+    runs: dict[tuple, Run] = {}
+
+    def add(family, **knobs):
+        run = Run(**{**dict(mesh_size=h0, degree=degree0, dt=dt0, rtol=rtol0, mode=mode0),
+                     **knobs})
+        old = runs.get(run.key)
+        runs[run.key] = dataclasses.replace(run, families=(old.families if old else ())
+                                            + (family,))
+    for h in sorted(set(spec.mesh_sizes) | {h0}):
+        add("h", mesh_size=h)
+    if spec.p1 and degree0 == 2:
+        for h in spec.mesh_sizes:
+            add("P1", mesh_size=h, degree=1)
+    for dt in sorted(set(spec.dts) | {dt0}):  # the base dt is on the line, in the grid or not
+        add("dt", dt=dt)
+    for rtol in spec.rtols:
+        add("rtol", rtol=rtol)
+    if spec.frozen and mode0 == "newton":
+        add("mode", mode="newton")
+        add("mode", mode="frozen")
+    cost = lambda r: (1 / r.mesh_size) ** 2 * (2 if r.degree == 2 else 1) / r.dt  # noqa: E731
+    return sorted(runs.values(), key=cost)
+
+
+def base_key(spec: StudySpec, base) -> tuple:
+    return Run(mesh_size=spec.mesh_size or base.geometry.mesh_size, degree=base.solver.degree,
+               dt=spec.dt or base.time.dt, rtol=base.solver.rtol,
+               mode="frozen" if base.solver.jacobian == "frozen" else "newton").key
+
+
+def reference_of(run: Run, family: str, runs: list[Run]) -> Run:
+    """The run a family measures its members against."""
+    members = [r for r in runs if family in r.families]
+    if family in ("h", "P1"):
+        return min((r for r in runs if "h" in r.families), key=lambda r: r.mesh_size)
+    if family == "dt":
+        return min(members, key=lambda r: r.dt)
+    if family == "rtol":
+        return min(members, key=lambda r: r.rtol)
+    return next(r for r in members if r.mode == "newton")
+
+
+# ----------------------------------------------------------------------------- data
+def wall_profiles(rows: list[dict], t: float) -> dict:
+    """Per wall: (s grid, p_n, tau) at time t on GRID points along the wall, the facet
+    means of the two sides of a full model averaged (each side's own arc length)."""
+    out = {}
+    for wall in sorted({r["wall"] for r in rows}):
+        sides = {}
+        for r in rows:
+            if r["wall"] == wall and abs(r["time"] - t) < 1e-9:
+                sides.setdefault(r["x"] > 0, []).append((r["s"], r["p_n_facet"], r["tau_facet"]))
+        if not sides:
+            continue
+        length = min(max(p[0] for p in side) for side in sides.values())
+        s = np.linspace(0.0, length, GRID)
+        curves = []
+        for side in sides.values():
+            table = np.array(sorted(side))
+            curves.append([np.interp(s, table[:, 0], table[:, k]) for k in (1, 2)])
+        p_n, tau = np.mean(np.array(curves), axis=0)
+        out[wall] = (s, p_n, tau)
+    return out
+
+
+def window_mean(rows: list[dict], t: float, spec: StudySpec) -> dict:
+    """Per wall: the profiles averaged over the window before t (the trapezoid rule over
+    its samples, which are the run's own stations at every sample time)."""
+    if not spec.window:
+        return wall_profiles(rows, t)
+    times = [round(t - spec.window * k / spec.samples, 12) for k in range(spec.samples + 1)]
+    sampled = [wall_profiles(rows, x) for x in sorted(times)]
+    weights = np.full(len(sampled), 1.0)
+    weights[[0, -1]] = 0.5
+    weights /= weights.sum()
+    out = {}
+    for wall, (s, _, _) in sampled[-1].items():
+        p = sum(w * prof[wall][1] for w, prof in zip(weights, sampled))
+        tau = sum(w * prof[wall][2] for w, prof in zip(weights, sampled))
+        out[wall] = (s, p, tau)
+    return out
+
+
+def segment_forces(s: np.ndarray, values: np.ndarray, segments: int = SEGMENTS) -> np.ndarray:
+    """The force on each of `segments` equal parts of the wall (N per metre depth)."""
+    edges = np.linspace(s[0], s[-1], segments + 1)
+    forces = []
+    for a, b in zip(edges[:-1], edges[1:]):
+        inside = (s >= a - 1e-12) & (s <= b + 1e-12)
+        ds, v = np.diff(s[inside]), values[inside]
+        forces.append(float(np.sum(0.5 * (v[1:] + v[:-1]) * ds)))  # the trapezoid rule
+    return np.array(forces)
+
+
+def discharged_mass(history: list[dict]) -> float:
+    """The mass through the outlet over the run (kg per metre depth), from the accepted
+    steps' rates (the rate is piecewise constant over a backward Euler step)."""
+    rows = [h for h in history if int(h["converged"]) == 1]
+    return float(sum(h["discharge_rate"] * h["dt"] for h in rows))
+
+
+def janssen_model_error(rows: list[dict], scene) -> float:
+    """The filled state (t = 0) against Janssen over 25-75% of the fill's depth (bin wall)."""
+    from ..references import janssen_pressure
+    geometry, material = scene.geometry, scene.material
+    wall = [r for r in rows if r["wall"] == "bin_wall" and abs(r["time"]) < 1e-12]
+    if not wall or "bin_wall" not in scene.boundaries:
+        return math.nan
+    y = np.array([r["y"] for r in wall])
+    p = np.array([r["p_n_facet"] for r in wall])
+    depth = geometry.top_y - y
+    band = (depth >= 0.25 * geometry.fill_height) & (depth <= 0.75 * geometry.fill_height)
+    mu_w = getattr(scene.boundaries["bin_wall"], "mu_w", 0.0)
+    janssen = janssen_pressure(depth[band], material.rho, scene.loading.gravity,
+                               geometry.bin_width / 2, mu_w, material.lateral_pressure_ratio)
+    return float(np.max(np.abs(p[band] - janssen) / janssen))
+
+
+@dataclass
+class Outcome:
+    """What one run gives the study (rank 0 holds the data)."""
+    run: Run
+    ok: bool
+    message: str = ""
+    dofs: int = 0
+    steps: int = 0
+    iterations: int = 0
+    retries: int = 0
+    wall_s: float = math.nan
+    cpu_s: float = math.nan
+    profiles: dict = dataclasses.field(default_factory=dict)  # t -> wall -> (s, p, tau)
+    instant: dict = dataclasses.field(default_factory=dict)  # the same, not window means
+    discharged: float = math.nan
+    janssen: float = math.nan
+
+
+def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
+    from ..runner import run_scene
+    from ..io import read_csv
+    window = [f"time.t_end={spec.t_end}",
+              "output.times=[" + ", ".join(f"{t:.12g}" for t in spec.sample_times()) + "]",
+              "output.xdmf=false", "output.figures=false", "output.checkpoint_every=0"]
+    scene = load_scene(spec.scene, [*spec.overrides, *window, *run.overrides()])
+    comm.Barrier()
+    start, cpu = time.perf_counter(), time.process_time()
+    try:
+        result = run_scene(scene, directory / run.name, comm, quiet=True)
+    except SolverError as err:
+        return Outcome(run, ok=False, message=str(err).splitlines()[0][:300])
+    wall_s = comm.allreduce(time.perf_counter() - start, op=_max())
+    cpu_s = comm.allreduce(time.process_time() - cpu)
+    outcome = Outcome(run, ok=True, dofs=int(result.summary["dofs"]),
+                      steps=int(result.summary["steps"]),
+                      iterations=int(result.summary["iterations"]),
+                      retries=int(result.summary["retries"]), wall_s=wall_s, cpu_s=cpu_s)
+    if comm.rank == 0:
+        rows = read_csv(result.directory / "wall_pressure.csv")
+        outcome.instant = {t: wall_profiles(rows, t) for t in spec.times}
+        outcome.profiles = {t: window_mean(rows, t, spec) for t in spec.times}
+        outcome.discharged = discharged_mass(read_csv(result.directory / "history.csv"))
+        outcome.janssen = janssen_model_error(rows, scene)
+    result.problem = None  # free the PETSc objects before the next run
+    return outcome
+
+
+def _max():
+    from mpi4py import MPI
+    return MPI.MAX
+
+
+# ----------------------------------------------------------------------------- errors
+def _on_grid(profile, s_ref):
+    """A (s, p_n, tau) profile resampled on the arc lengths s_ref (the wall lengths of two
+    meshes agree to rounding; the profile is stretched onto the reference's)."""
+    s, p, tau = profile
+    stretched = s * (s_ref[-1] / s[-1])
+    return np.interp(s_ref, stretched, p), np.interp(s_ref, stretched, tau)
+
+
+def errors(outcome: Outcome, reference: Outcome) -> dict:
+    """The error measures of `outcome` against `reference` (see the module docstring):
+    per wall the worst over the output times, and the summary measures (`segment_normal`,
+    `profile`: the worse wall) also at each output time, `segment_normal@T`."""
+    out = {}
+    walls = sorted(set.intersection(*(set(p) for p in reference.profiles.values())))
+    measures = ("profile", "corner", "segment_normal", "segment_shear", "resultant_normal",
+                "resultant_shear")
+    for t, walls_at_t in reference.profiles.items():
+        at_t = {}
+        for wall in walls:
+            s_ref, p_ref, tau_ref = walls_at_t[wall]
+            p, tau = _on_grid(outcome.profiles[t][wall], s_ref)
+            inner = (s_ref >= CORNER * s_ref[-1]) & (s_ref <= (1 - CORNER) * s_ref[-1])
+            peak = max(float(np.max(np.abs(p_ref))), 1e-300)
+            value = {"profile": float(np.sqrt(np.mean((p - p_ref)[inner] ** 2))) / peak,
+                     "corner": float(np.sqrt(np.mean((p - p_ref)[~inner] ** 2))) / peak}
+            for name, a, b in (("normal", p, p_ref), ("shear", tau, tau_ref)):
+                fa, fb = segment_forces(s_ref, a), segment_forces(s_ref, b)
+                value[f"segment_{name}"] = (float(np.max(np.abs(fa - fb)))
+                                            / max(float(np.max(np.abs(fb))), 1e-300))
+                value[f"resultant_{name}"] = (abs(float(fa.sum() - fb.sum()))
+                                              / max(abs(float(fb.sum())), 1e-300))
+            for k in measures:
+                key = f"{k}_{wall}"
+                out[key] = max(out.get(key, 0.0), value[k])
+            at_t[wall] = value
+        for k in ("segment_normal", "profile"):
+            out[f"{k}@{t:g}"] = max(at_t[w][k] for w in walls)
+    out["segment_normal"] = max(out[f"segment_normal_{w}"] for w in walls)
+    out["profile"] = max(out[f"profile_{w}"] for w in walls)
+    out["discharge"] = (abs(outcome.discharged - reference.discharged)
+                        / max(abs(reference.discharged), 1e-300)
+                        if reference.discharged else math.nan)
+    return out
+
+
+def extrapolated(levels: list[tuple[float, Outcome]]) -> tuple[float, Outcome] | None:
+    """Richardson's extrapolation from the three finest (step, outcome) levels of a
+    family: (order, an Outcome holding the extrapolated profiles and discharged mass), or
+    None unless the differences between levels shrink at an order between 0.5 and 4.
+
+    The order is the one of the wall-pressure profiles as a whole (every wall and output
+    time on the finest level's grid): p = log(|Q1 - Q2| / |Q2 - Q3|) / log(r)."""
+    usable = sorted((lv for lv in levels if lv[1].ok and lv[1].profiles), key=lambda lv: lv[0])
+    if len(usable) < 3:
+        return None
+    (h3, fine), (h2, middle), (h1, coarse) = usable[:3]
+    grid = {t: {w: prof[0] for w, prof in walls.items()} for t, walls in fine.profiles.items()}
+
+    def vector(outcome):
+        return np.concatenate([np.concatenate(_on_grid(outcome.profiles[t][w], s))
+                               for t, walls in grid.items() for w, s in sorted(walls.items())])
+    q1, q2, q3 = vector(coarse), vector(middle), vector(fine)
+    d1, d2 = np.linalg.norm(q1 - q2), np.linalg.norm(q2 - q3)
+    if not (d1 > 0 and d2 > 0):
+        return None
+    ratio = math.sqrt((h1 / h2) * (h2 / h3))
+    order = math.log(d1 / d2) / math.log(ratio)
+    if not 0.5 <= order <= 4.0:
+        return None
+    factor = 1.0 / ((h2 / h3) ** order - 1.0)
+    profiles = {}
+    for t, walls in grid.items():
+        profiles[t] = {}
+        for w, s in walls.items():
+            p3, tau3 = _on_grid(fine.profiles[t][w], s)
+            p2, tau2 = _on_grid(middle.profiles[t][w], s)
+            profiles[t][w] = (s, p3 + factor * (p3 - p2), tau3 + factor * (tau3 - tau2))
+    discharged = fine.discharged + factor * (fine.discharged - middle.discharged)
+    return order, Outcome(fine.run, ok=True, profiles=profiles, discharged=discharged)
+
+
+def observed_order(steps: list[float], errs: list[float]) -> float:
+    """The slope of log(error) against log(step) (least squares); nan with fewer than
+    two usable points."""
+    pairs = [(math.log(h), math.log(e)) for h, e in zip(steps, errs)
+             if e > 0 and math.isfinite(e)]
+    if len(pairs) < 2:
+        return math.nan
+    x, y = np.array(pairs).T
+    return float(np.polyfit(x, y, 1)[0])
+
+
+# ----------------------------------------------------------------------------- the study
+def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[dict]:
+    """Run every run of `plan`, measure each against its families' references and write
+    study.csv, work_precision.png, convergence.png and report.md in `directory` (rank 0).
+    Returns the rows of study.csv (on every rank)."""
+    from mpi4py import MPI
+    comm = comm or MPI.COMM_WORLD
+    say = log if comm.rank == 0 else (lambda *a, **k: None)
+    directory = Path(directory)
+    base = load_scene(spec.scene, list(spec.overrides))
+    runs = plan(spec, base)
+    if comm.rank == 0:
+        (directory / "runs").mkdir(parents=True, exist_ok=True)
+    comm.Barrier()
+    outcomes = {}
+    started = time.perf_counter()
+    for i, run in enumerate(runs, 1):
+        outcome = execute(run, spec, directory / "runs", comm)
+        outcomes[run.key] = outcome
+        state = (f"{outcome.dofs} dofs, {outcome.steps} steps, {outcome.wall_s:.1f} s"
+                 if outcome.ok else f"failed: {outcome.message}")
+        say(f"study: run {i}/{len(runs)} {run.name} ({', '.join(run.families)}): {state}",
+            flush=True)
+    richardson = extrapolations(spec, runs, outcomes) if comm.rank == 0 else {}
+    rows = table(runs, outcomes, base_key(spec, base), richardson)
+    elapsed = time.perf_counter() - started
+    if comm.rank == 0:
+        from .. import figures, io
+        io.write_csv(directory / "study.csv", list(rows[0]), rows)
+        figures.plot_work_precision(directory / "work_precision.png", rows)
+        figures.plot_convergence(directory / "convergence.png", rows, fits(rows))
+        orders = {family: found[0] for family, found in richardson.items()}
+        (directory / "report.md").write_text(report(spec, base, rows, outcomes, elapsed,
+                                                    comm.size, orders))
+    say(f"study: {len(runs)} runs in {elapsed:.0f} s; output in {directory}")
+    return comm.bcast(rows, root=0)
+
+
+def extrapolations(spec: StudySpec, runs: list[Run], outcomes: dict) -> dict:
+    """family -> (order, extrapolated Outcome) for the h and dt families where Richardson
+    applies (see `extrapolated`), from the grid's own levels (a base value off the grid's
+    ratio is left out); P1 is measured against h's."""
+    out = {}
+    for family, knob, grid in (("h", "mesh_size", spec.mesh_sizes), ("dt", "dt", spec.dts)):
+        levels = [(getattr(r, knob), outcomes[r.key]) for r in runs
+                  if family in r.families and getattr(r, knob) in grid]
+        found = extrapolated(levels)
+        if found is not None:
+            out[family] = found
+    if "h" in out:
+        out["P1"] = out["h"]
+    return out
+
+
+def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) -> list[dict]:
+    """study.csv's rows: a run per family it belongs to, with its errors against that
+    family's reference and (columns `*_rx`) against its Richardson extrapolation where
+    there is one (rank 0; other ranks get rows without errors). `base_key`: the run at
+    every family's base values (the scene's defaults unless the study moves them)."""
+    rows = []
+    for run in runs:
+        outcome = outcomes[run.key]
+        for family in run.families:
+            reference = reference_of(run, family, runs)
+            ref_outcome = outcomes[reference.key]
+            row = {"family": family, "mesh_size": run.mesh_size, "degree": run.degree,
+                   "dt": run.dt, "rtol": run.rtol, "mode": run.mode,
+                   "reference": int(run.key == reference.key), "completed": int(outcome.ok),
+                   "base": int(run.key == base_key),
+                   "dofs": outcome.dofs, "steps": outcome.steps,
+                   "iterations": outcome.iterations, "retries": outcome.retries,
+                   "wall_s": outcome.wall_s, "cpu_s": outcome.cpu_s,
+                   "janssen_model": outcome.janssen}
+            if outcome.ok and ref_outcome.ok and outcome.profiles:
+                row.update(errors(outcome, ref_outcome))
+                instant = errors(dataclasses.replace(outcome, profiles=outcome.instant),
+                                 dataclasses.replace(ref_outcome, profiles=ref_outcome.instant))
+                row.update({f"{k}_instant": v for k, v in instant.items()
+                            if k in ("segment_normal", "profile") or "@" in k})
+                if family in richardson:
+                    against = errors(outcome, richardson[family][1])
+                    row.update({f"{k}_rx": v for k, v in against.items()
+                                if k in ("segment_normal", "profile", "discharge")
+                                or "@" in k})
+            rows.append(row)
+    columns = sorted({k for r in rows for k in r}, key=lambda k: _column_rank(k))
+    return [{k: r.get(k, math.nan) for k in columns} for r in rows]
+
+
+def _column_rank(key: str):
+    first = ["family", "mesh_size", "degree", "dt", "rtol", "mode", "reference", "completed",
+             "dofs", "steps", "iterations", "retries", "wall_s", "cpu_s", "segment_normal",
+             "profile", "discharge", "janssen_model"]
+    return (first.index(key), key) if key in first else (len(first), key)
+
+
+def fits(rows: list[dict]) -> dict:
+    """Observed orders: the slope of each error against h (families h, P1) and dt."""
+    out = {}
+    for family, knob in (("h", "mesh_size"), ("P1", "mesh_size"), ("dt", "dt")):
+        members = [r for r in rows if r["family"] == family and not r["reference"]
+                   and r["completed"]]
+        for measure in ("segment_normal", "profile", "discharge"):
+            out[(family, measure)] = observed_order([r[knob] for r in members],
+                                                    [r.get(measure, math.nan) for r in members])
+    return out
+
+
+def _best(row: dict, measure: str) -> float:
+    """A run's error in `measure`: against its family's Richardson extrapolation where
+    there is one, else against the family's finest run."""
+    value = row.get(f"{measure}_rx", math.nan)
+    return value if math.isfinite(value) else row.get(measure, math.nan)
+
+
+def estimated_totals(rows: list[dict]) -> list[dict]:
+    """For each run on the study's two lines (h and P1 at the base dt, dt on the base
+    mesh): its own family's error plus the base run's error in the other knob, a bound on
+    its total error (spatial and temporal errors add at most), per summary measure."""
+    base_h = next((r for r in rows if r["family"] == "h" and r["base"]), None)
+    base_dt = next((r for r in rows if r["family"] == "dt" and r["base"]), None)
+    out = []
+    for r in rows:
+        if r["family"] not in ("h", "P1", "dt") or not r["completed"] or not (base_h and base_dt):
+            continue
+        other = base_dt if r["family"] in ("h", "P1") else base_h
+        totals = {m: _best(r, m) + _best(other, m) for m in ("segment_normal", "profile")}
+        out.append({**r, **{f"total_{m}": v for m, v in totals.items()}})
+    return out
+
+
+def report(spec, base, rows, outcomes, elapsed, ranks, richardson_orders=None) -> str:
+    """report.md: the default's error, the cheapest run per error level, the orders and
+    the noise floor."""
+    richardson_orders = richardson_orders or {}
+    fit = fits(rows)
+    done = [r for r in rows if r["completed"]]
+    h0, _, dt0, rtol0, mode0 = base_key(spec, base)
+
+    def pct(value):
+        return "n/a" if not math.isfinite(value) else f"{100 * value:.2g}%"
+
+    def row_of(family, **knobs):
+        return next((r for r in done if r["family"] == family
+                     and all(r[k] == v for k, v in knobs.items())), None)
+
+    default_h, default_dt = row_of("h", mesh_size=h0), row_of("dt", dt=dt0)
+    lines = [f"# Work-precision study: `{spec.scene}`", "",
+             f"{len(outcomes)} runs, {elapsed:.0f} s on {ranks} rank(s); window t = 0 to "
+             f"{spec.t_end:g} s, compared at t = {', '.join(f'{t:g}' for t in spec.times)} s; "
+             f"base: mesh_size {h0:g}, P{base.solver.degree}, dt {dt0:g}, rtol {rtol0:g}, "
+             f"{mode0}. Errors are relative to the reference's largest value on that wall, "
+             "the worse wall and (unless a time is given) the worst output time; `segment "
+             "forces`: the worst of ten equal segments of a wall (normal force); `profile`: "
+             "the RMS of the facet-mean normal pressure along a wall without the 5% next to "
+             "each end. `(R)`: against the family's Richardson extrapolation, else against "
+             "its finest run. Definitions: `hopper_fenicsx/studies/work_precision.py`.", "",
+             "## The default's own error", ""]
+    if default_h and default_dt:
+        for label, row, against in (
+                ("Spatial", default_h, f"mesh_size {min(spec.mesh_sizes):g} at dt {dt0:g}"),
+                ("Temporal", default_dt, f"dt {min(spec.dts):g} on mesh_size {h0:g}")):
+            family = row["family"]
+            tag = " (R)" if family in richardson_orders else ""
+            per_time = ", ".join(
+                f"t = {t:g}: {pct(_best(row, f'segment_normal@{t:g}'))} / "
+                f"{pct(_best(row, f'profile@{t:g}'))}" for t in spec.times)
+            lines.append(f"- {label}{tag} (against {against}): segment forces / profiles "
+                         f"{per_time}; discharged mass {pct(_best(row, 'discharge'))}.")
+        total = [t for t in estimated_totals(rows) if t["base"] and t["family"] == "h"]
+        if total:
+            lines.append(f"- Both together, at most: segment forces "
+                         f"{pct(total[0]['total_segment_normal'])}, profiles "
+                         f"{pct(total[0]['total_profile'])} (the worst output time).")
+        lines.append(f"- Model, not discretisation (the filled bin wall against Janssen over "
+                     f"25-75% of the depth): {pct(default_h.get('janssen_model', math.nan))} "
+                     "at its worst station.")
+        lines.append("")
+    lines += ["## Observed orders", "",
+              "Slopes of the error against the finest run (log-log least squares over the "
+              "coarser levels), and Richardson's order of the three finest levels' profiles "
+              "(where they shrink at an order between 0.5 and 4).", "",
+              "| family | segment forces | profiles | discharged mass | Richardson |",
+              "|---|---|---|---|---|"]
+    for family in ("h", "P1", "dt"):
+        values = [fit.get((family, m), math.nan) for m in ("segment_normal", "profile",
+                                                           "discharge")]
+        rich = richardson_orders.get(family, math.nan) if family != "P1" else math.nan
+        lines.append(f"| {family} | " + " | ".join(
+            "n/a" if not math.isfinite(v) else f"{v:.2f}" for v in [*values, rich]) + " |")
+    lines += ["", "## The noise floor", ""]
+    for family, what in (("rtol", "nonlinear tolerance"), ("mode", "solver mode")):
+        members = [r for r in done if r["family"] == family and not r["reference"]]
+        for r in members:
+            lines.append(f"- {what}: rtol {r['rtol']:g}, {r['mode']} against the family's "
+                         f"reference: segment forces {pct(r.get('segment_normal', math.nan))}, "
+                         f"profiles {pct(r.get('profile', math.nan))}.")
+    lines += ["", "## The cheapest run reaching an error", "",
+              "On the study's two lines (mesh size at the base dt, dt on the base mesh), the "
+              "estimated total error: the run's own family error plus the base run's error "
+              "in the other knob.", "", "| error | segment forces | profiles |", "|---|---|---|"]
+    totals = estimated_totals(rows)
+    for level in (0.10, 0.03, 0.01):
+        cells = []
+        for measure in ("segment_normal", "profile"):
+            fine = [r for r in totals if r[f"total_{measure}"] <= level]
+            best = min(fine, key=lambda r: r["wall_s"], default=None)
+            cells.append("none in the grid" if best is None else
+                         f"h {best['mesh_size']:g}, P{best['degree']}, dt {best['dt']:g} "
+                         f"({best['wall_s']:.0f} s, {pct(best[f'total_{measure}'])})")
+        lines.append(f"| {pct(level)} | " + " | ".join(cells) + " |")
+    lines += ["", "## Runs", "", "| family | h | P | dt | rtol | mode | dofs | steps | retries "
+              "| wall s | segment forces | (R) | profiles | (R) | discharged |",
+              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        ref = " (reference)" if r["reference"] else ""
+        if not r["completed"]:
+            lines.append(f"| {r['family']} | {r['mesh_size']:g} | {r['degree']} | {r['dt']:g} | "
+                         f"{r['rtol']:g} | {r['mode']} | failed | | | | | | | | |")
+            continue
+        lines.append(f"| {r['family']}{ref} | {r['mesh_size']:g} | {r['degree']} | {r['dt']:g} "
+                     f"| {r['rtol']:g} | {r['mode']} | {r['dofs']} | {r['steps']} | "
+                     f"{r['retries']} | {r['wall_s']:.1f} | "
+                     f"{pct(r.get('segment_normal', math.nan))} | "
+                     f"{pct(r.get('segment_normal_rx', math.nan))} | "
+                     f"{pct(r.get('profile', math.nan))} | {pct(r.get('profile_rx', math.nan))} "
+                     f"| {pct(r.get('discharge', math.nan))} |")
+    return "\n".join(lines) + "\n"
+
+
+def main(argv: list[str]) -> int:
+    """`run.py study work-precision [SCENE] -o DIR [--study FILE] [--quick] [--set ...]`."""
+    parser = argparse.ArgumentParser(prog="run.py study work-precision",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("scene", nargs="?", default="discharge")
+    parser.add_argument("-o", "--output", required=True)
+    parser.add_argument("--study", help="a study TOML ([study] keys of StudySpec)")
+    parser.add_argument("--quick", action="store_true", help="the test suite's small grid")
+    parser.add_argument("--set", dest="overrides", action="append", default=[],
+                        metavar="KEY=VALUE", help="a scene override for every run")
+    args = parser.parse_args(argv)
+    from mpi4py import MPI
+    comm = MPI.COMM_WORLD
+    try:
+        changes = dict(scene=args.scene, overrides=tuple(args.overrides))
+        if args.study:
+            spec = StudySpec.from_toml(Path(args.study), **changes)
+        elif args.quick:
+            spec = dataclasses.replace(StudySpec.quick(args.scene),
+                                       overrides=tuple(args.overrides))
+        else:
+            spec = StudySpec(**changes)
+        load_scene(spec.scene, list(spec.overrides))  # a bad scene: exit 2 before any run
+        output = Path(args.output)
+        taken = comm.bcast(output.exists() and not (output.is_dir() and
+                                                    not any(output.iterdir()))
+                           if comm.rank == 0 else None, root=0)
+        if taken:  # never replace what the study did not make
+            raise SceneError("-o", f"{output} exists and is not an empty folder; a study "
+                             "writes into a new or empty folder")
+        run_study(spec, output, comm)
+    except SceneError as err:
+        if comm.rank == 0:
+            print(f"error: {err}", file=sys.stderr, flush=True)
+        return 2
+    return 0
