@@ -80,6 +80,9 @@ class FormContext:
     time: object  # Constant: the end time of the current step
     gravity: object  # Constant vector (m/s2)
     E: float
+    # The step's predicted velocity (Problem.set_time: v^n scaled by the load's rate), to
+    # which the step viscosity refers; None: v^n.
+    v_predicted: object = None
 
     @property
     def w(self):
@@ -317,15 +320,20 @@ def bulk_terms(ctx: FormContext, material, scene) -> dict:
         terms["viscous"] = ufl.inner(viscous_stress(ctx.v, scene.material.viscosity),
                                      ufl.grad(w)) * ctx.dx
     if scene.loading.quasi_static and _needs_step_viscosity(scene):
-        # A dashpot on the step's change of velocity, viscosity step_viscosity * E * dt. A
+        # A dashpot on the step's departure from its predicted velocity (v^n scaled by the
+        # load's rate: v^n while a load ramps, 0 once it holds), viscosity
+        # step_viscosity * E * dt. A
         # quasi-static step of rate-independent non-associated Mohr-Coulomb (psi < phi) has
         # lost ellipticity at first yield (Rudnicki and Rice), and on fine meshes its
         # discrete equations had no solution Newton could reach (the fill at mesh_size
-        # 0.0175 and 0.0125); mu / (E dt) = 1e-2, the ratio the paper's viscosity has at the
-        # discharge's dt, makes those steps solvable. The term vanishes where the velocity
-        # holds from one step to the next: at rest, and in a steady quasi-static flow.
+        # 0.0175 and 0.0125). mu / (E dt) = 3e-2 makes those steps solvable on 1 and 2
+        # ranks; 1e-2 (the ratio the paper's viscosity has at the discharge's dt) still
+        # stalled at 0.0175. The term vanishes where the velocity is the predicted one: at
+        # rest under a load that holds, in a steady quasi-static flow, and nearly so while
+        # a load ramps at a constant rate; it never resists coming to rest.
+        predicted = ctx.v_n if ctx.v_predicted is None else ctx.v_predicted
         terms["step_viscosity"] = scene.solver.step_viscosity * ctx.E * ctx.dt * ufl.inner(
-            ufl.grad(ctx.v - ctx.v_n), ufl.grad(w)) * ctx.dx
+            ufl.grad(ctx.v - predicted), ufl.grad(w)) * ctx.dx
     if not scene.loading.quasi_static:
         terms["inertia"] = rho * ctx.inverse_dt * ufl.dot(ctx.v - ctx.v_n, w) * ctx.dx
         terms["momentum_convection"] = rho * ufl.dot(ufl.grad(ctx.v) * ctx.v, w) * ctx.dx

@@ -149,6 +149,7 @@ class Problem:
         Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
+        self.v_predicted = dolfinx.fem.Function(V)  # the step's predictor (set_time)
         self.stress_n = dolfinx.fem.Function(Q, name="stress_history")
         # The solver's continuation retry (solver.StepSolver.solve_with_continuation).
         self.continuation_viscosity = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
@@ -160,7 +161,7 @@ class Problem:
             inverse_dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1 / scene.time.dt)),
             time=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0)),
             gravity=dolfinx.fem.Constant(self.mesh, np.zeros(2, dtype=PETSc.ScalarType)),
-            E=scene.material.E)
+            E=scene.material.E, v_predicted=self.v_predicted)
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
@@ -219,19 +220,14 @@ class Problem:
         self.ctx.gravity.value[:] = (0.0, -loading.gravity_at(t))
         # Quasi-static: the velocity is the response to the load's rate, so the step's
         # predictor is v^n scaled by this step's gravity rate over the last one's: v^n while
-        # it ramps, zero in the first step after the ramp (the response stops with the load;
-        # with the step viscosity, its relaxation),
+        # it ramps, zero in the first step after the ramp (the response stops with the load),
         # and v^n again while gravity holds (a motion driven by the boundaries goes on).
         # Dynamic: v^n, the paper's initial iterate.
         rate = (loading.gravity_at(t) - loading.gravity_at(t - dt)) / dt
         if loading.quasi_static:
             previous = self._load_rate
             self.predictor_scale = rate / previous if previous else 1.0
-            if self.predictor_scale == 0 and "step_viscosity" in self.terms:
-                # What is left once the load holds is the dashpot's relaxation, which takes
-                # a linear body's velocity to r / (1 + r) of v^n in a step (forms.bulk_terms).
-                r = self.scene.solver.step_viscosity
-                self.predictor_scale = r / (1.0 + r)
+        self.v_predicted.x.array[:] = self.predictor_scale * self.v_n.x.array
         self._pending_load_rate = rate
         for boundary in self.boundaries:
             boundary.update(t)

@@ -313,7 +313,7 @@ class SolverSpec:
     # Quasi-static Mohr-Coulomb scenes: a dashpot of viscosity step_viscosity * E * dt on
     # the step's change of velocity, which makes the rate-independent step solvable on any
     # mesh (forms.bulk_terms); 0: none, the step's own equations.
-    step_viscosity: float = 1e-2
+    step_viscosity: float = 3e-2
     petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
 
     def __post_init__(self):

@@ -32,11 +32,11 @@ def shared_dir(comm):
         shutil.rmtree(path, ignore_errors=True)
 
 
-def station_pressures(rows, wall: str, t: float):
+def station_pressures(rows, wall: str, t: float, column: str = "p_n"):
     """(positions, p_n) of one wall at time t, sorted by position. Positions are rounded:
     nodes at equal arc length have no order, and a coordinate that should be 0 can come out
     as +-1e-18 depending on the run."""
-    table = sorted((round(r["x"], 9) + 0.0, round(r["y"], 9) + 0.0, r["p_n"]) for r in rows
+    table = sorted((round(r["x"], 9) + 0.0, round(r["y"], 9) + 0.0, r[column]) for r in rows
                    if r["wall"] == wall and abs(r["time"] - t) < 1e-9)
     return [p[:2] for p in table], np.array([p[2] for p in table])
 

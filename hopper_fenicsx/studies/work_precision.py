@@ -183,16 +183,20 @@ def base_key(spec: StudySpec, base) -> tuple:
                mode="frozen" if base.solver.jacobian == "frozen" else "newton").key
 
 
-def reference_of(run: Run, family: str, runs: list[Run]) -> Run:
-    """The run a family measures its members against."""
+def reference_of(family: str, runs: list[Run], completed=lambda run: True) -> Run | None:
+    """The run a family measures its members against: its finest member that completed
+    (P1 against P2's finest); None if none did."""
+    def finest(members, key):
+        done = [r for r in members if completed(r)]
+        return min(done, key=key) if done else None
     members = [r for r in runs if family in r.families]
     if family in ("h", "P1"):
-        return min((r for r in runs if "h" in r.families), key=lambda r: r.mesh_size)
+        return finest([r for r in runs if "h" in r.families], lambda r: r.mesh_size)
     if family == "dt":
-        return min(members, key=lambda r: r.dt)
+        return finest(members, lambda r: r.dt)
     if family == "rtol":
-        return min(members, key=lambda r: r.rtol)
-    return next(r for r in members if r.mode == "newton")
+        return finest(members, lambda r: r.rtol)
+    return finest([r for r in members if r.mode == "newton"], lambda r: 0)
 
 
 # ----------------------------------------------------------------------------- data
@@ -479,11 +483,12 @@ def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) ->
     for run in runs:
         outcome = outcomes[run.key]
         for family in run.families:
-            reference = reference_of(run, family, runs)
-            ref_outcome = outcomes[reference.key]
+            reference = reference_of(family, runs, lambda r: outcomes[r.key].ok)
+            ref_outcome = outcomes[reference.key] if reference else Outcome(run, ok=False)
             row = {"family": family, "mesh_size": run.mesh_size, "degree": run.degree,
                    "dt": run.dt, "rtol": run.rtol, "mode": run.mode,
-                   "reference": int(run.key == reference.key), "completed": int(outcome.ok),
+                   "reference": int(reference is not None and run.key == reference.key),
+                   "completed": int(outcome.ok),
                    "base": int(run.key == base_key),
                    "dofs": outcome.dofs, "steps": outcome.steps,
                    "iterations": outcome.iterations, "retries": outcome.retries,
@@ -574,10 +579,12 @@ def report(spec, base, rows, outcomes, elapsed, ranks, richardson_orders=None) -
              "each end. `(R)`: against the family's Richardson extrapolation, else against "
              "its finest run. Definitions: `hopper_fenicsx/studies/work_precision.py`.", "",
              "## The default's own error", ""]
-    if default_h and default_dt:
+    ref_h = next((r for r in done if r["family"] == "h" and r["reference"]), None)
+    ref_dt = next((r for r in done if r["family"] == "dt" and r["reference"]), None)
+    if default_h and default_dt and ref_h and ref_dt:
         for label, row, against in (
-                ("Spatial", default_h, f"mesh_size {min(spec.mesh_sizes):g} at dt {dt0:g}"),
-                ("Temporal", default_dt, f"dt {min(spec.dts):g} on mesh_size {h0:g}")):
+                ("Spatial", default_h, f"mesh_size {ref_h['mesh_size']:g} at dt {dt0:g}"),
+                ("Temporal", default_dt, f"dt {ref_dt['dt']:g} on mesh_size {h0:g}")):
             family = row["family"]
             tag = " (R)" if family in richardson_orders else ""
             per_time = ", ".join(
@@ -594,6 +601,10 @@ def report(spec, base, rows, outcomes, elapsed, ranks, richardson_orders=None) -
                      f"25-75% of the depth): {pct(default_h.get('janssen_model', math.nan))} "
                      "at its worst station.")
         lines.append("")
+    failed = [o for o in outcomes.values() if not o.ok]
+    if failed:
+        lines += ["## Runs that failed", "",
+                  *[f"- {o.run.name}: {o.message}" for o in failed], ""]
     lines += ["## Observed orders", "",
               "Slopes of the error against the finest run (log-log least squares over the "
               "coarser levels), and Richardson's order of the three finest levels' profiles "

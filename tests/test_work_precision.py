@@ -1,0 +1,142 @@
+"""The work-precision study: its error measures and Richardson's extrapolation on data with
+a known answer, and its quick grid on the discharge, whose errors must fall as h and dt fall
+at the orders the full study found (docs/work-precision/report.md)."""
+import math
+
+import numpy as np
+import pytest
+
+from hopper_fenicsx import SceneError
+from hopper_fenicsx.studies import work_precision as wp
+
+
+def outcome_with(profile, discharged=1.0, times=(0.1,)):
+    """An Outcome whose one wall carries the profile p(s) (tau = p / 2) at `times`."""
+    s = np.linspace(0.0, 2.0, wp.GRID)
+    p = profile(s)
+    walls = {"wall": (s, p, 0.5 * p)}
+    run = wp.Run(mesh_size=0.1, degree=2, dt=0.01, rtol=1e-8, mode="newton")
+    return wp.Outcome(run, ok=True, profiles={t: walls for t in times},
+                      instant={t: walls for t in times}, discharged=discharged)
+
+
+def test_richardson_recovers_the_order_and_the_limit():
+    """p_h(s) = p(s) + C h^1.5 q(s): three levels give the order 1.5 and p itself."""
+    exact = lambda s: 1e4 * (1 + s)  # noqa: E731
+    levels = [(h, outcome_with(lambda s, h=h: exact(s) + 3e4 * h ** 1.5 * np.cos(s),
+                               discharged=10 + 5 * h ** 1.5)) for h in (0.4, 0.2, 0.1)]
+    order, limit = wp.extrapolated(levels)
+    assert order == pytest.approx(1.5, abs=1e-9)
+    s, p, tau = limit.profiles[0.1]["wall"]
+    assert np.max(np.abs(p - exact(s))) < 1e-9 * np.max(exact(s))
+    assert limit.discharged == pytest.approx(10.0, rel=1e-12)
+
+
+def test_richardson_refuses_levels_that_do_not_converge():
+    """Differences that do not shrink (order 0) or that grow give no extrapolation."""
+    flat = [(h, outcome_with(lambda s, k=k: 1e4 + 100 * k * np.sin(s)))
+            for k, h in enumerate((0.4, 0.2, 0.1))]
+    assert wp.extrapolated(flat) is None
+
+
+def test_error_measures_of_a_known_difference():
+    """A reference p = 10 kPa and a run 1% higher over the first tenth of the wall: the
+    first segment's force is 1% off (of the largest segment), the whole wall's 0.1%."""
+    reference = outcome_with(lambda s: np.full_like(s, 1e4))
+    run = outcome_with(lambda s: np.where(s <= 0.2, 1.01e4, 1e4))
+    errors = wp.errors(run, reference)
+    assert errors["segment_normal"] == pytest.approx(0.01, rel=2e-3)
+    assert errors["resultant_normal_wall"] == pytest.approx(0.001, rel=2e-2)
+    assert errors["segment_shear_wall"] == pytest.approx(0.01, rel=2e-3)
+    # The first 5% of the wall is a corner, apart; the rest of the first segment is not.
+    inner = np.sqrt((0.2 - 0.1) / 1.8) * 0.01
+    assert errors["profile"] == pytest.approx(inner, rel=2e-2)
+
+
+def test_window_mean_removes_a_whole_period_of_ringing():
+    """Samples over one period of p = A + B sin(2 pi t / T) average to A."""
+    spec = wp.StudySpec(times=(0.1,), window=0.04, samples=4, t_end=0.1)
+    rows = []
+    for t in spec.sample_times():
+        for i, s in enumerate(np.linspace(0, 1, 11)):
+            value = 1e4 + 3e3 * math.sin(2 * math.pi * t / 0.04 + 0.3)
+            rows.append({"time": t, "wall": "w", "x": 0.5, "s": s, "p_n_facet": value,
+                         "tau_facet": 0.0})
+    s, p, _ = wp.window_mean(rows, 0.1, spec)["w"]
+    assert np.allclose(p, 1e4, rtol=1e-12)
+    assert spec.sample_times() == pytest.approx([0.06, 0.07, 0.08, 0.09, 0.1])
+
+
+def test_observed_order_is_the_log_log_slope():
+    assert wp.observed_order([0.4, 0.2, 0.1], [8e-2, 2e-2, 5e-3]) == pytest.approx(2.0)
+    assert math.isnan(wp.observed_order([0.4], [1e-2]))
+
+
+@pytest.mark.parametrize("changes, field", [(dict(window=0.2), "study.window"),
+                                            (dict(times=(0.2, 0.1)), "study.times"),
+                                            (dict(dts=(0.01,)), "study.dts"),
+                                            (dict(mesh_sizes=(0.05, 0.05)), "study.mesh_sizes")])
+def test_bad_study_settings_name_their_field(changes, field):
+    with pytest.raises(SceneError) as caught:
+        wp.StudySpec(**changes)
+    assert str(caught.value).startswith(field)
+
+
+def test_unknown_study_key_is_refused(tmp_path):
+    path = tmp_path / "study.toml"
+    path.write_text("[study]\nmesh_size = 0.05\nwindw = 0.04\n")
+    with pytest.raises(SceneError) as caught:
+        wp.StudySpec.from_toml(path)
+    assert str(caught.value).startswith("study.windw")
+
+
+def test_the_base_run_is_on_both_lines():
+    """The scene's own mesh and dt join the h and dt lines even off the grid."""
+    from hopper_fenicsx import load_scene
+    base = load_scene("discharge")
+    runs = wp.plan(wp.StudySpec(), base)
+    lines = {f: sorted(getattr(r, k) for r in runs if f in r.families)
+             for f, k in (("h", "mesh_size"), ("dt", "dt"))}
+    assert lines["dt"] == [0.00125, 0.002, 0.0025, 0.005, 0.01]
+    assert lines["h"] == [0.0175, 0.025, 0.035, 0.05]
+    base_run = next(r for r in runs if r.key == wp.base_key(wp.StudySpec(), base))
+    assert set(base_run.families) == {"h", "dt", "rtol", "mode"}
+    assert len({r.key for r in runs}) == len(runs)  # each run once
+
+
+# The full study's observed orders of the window-mean segment-force error (slopes against
+# the finest run; docs/work-precision/report.md): the quick grid must find the same within
+# 0.3 (measured on the quick grid: QUICK_MEASURED).
+FULL_ORDERS = {"h": math.nan, "dt": math.nan}
+QUICK_MEASURED = {"h": math.nan, "dt": math.nan}
+
+
+@pytest.fixture(scope="module")
+def quick(tmp_path_factory):
+    from mpi4py import MPI
+    directory = tmp_path_factory.mktemp("work-precision")
+    rows = wp.run_study(wp.StudySpec.quick(), directory, MPI.COMM_SELF, log=lambda *a, **k: None)
+    return directory, rows
+
+
+@pytest.mark.parametrize("family, knob", [("h", "mesh_size"), ("dt", "dt")])
+def test_quick_grid_errors_fall_at_the_full_studys_order(quick, family, knob):
+    _, rows = quick
+    line = sorted((r for r in rows if r["family"] == family and not r["reference"]),
+                  key=lambda r: -r[knob])
+    errors = [r["segment_normal"] for r in line]
+    assert all(r["completed"] for r in line)
+    assert all(a > b for a, b in zip(errors, errors[1:])), errors  # falls as the step falls
+    order = wp.observed_order([r[knob] for r in line], errors)
+    assert abs(order - FULL_ORDERS[family]) <= 0.3, (order, errors)
+
+
+def test_quick_study_writes_its_outputs(quick):
+    directory, rows = quick
+    for name in ("study.csv", "work_precision.png", "convergence.png", "report.md"):
+        assert (directory / name).stat().st_size > 0, name
+    report = (directory / "report.md").read_text()
+    assert "## The default's own error" in report and "## Observed orders" in report
+    from hopper_fenicsx.io import read_csv
+    table = read_csv(directory / "study.csv")
+    assert len(table) == len(rows) and {"segment_normal", "profile", "wall_s"} <= set(table[0])
