@@ -105,10 +105,15 @@ def test_the_base_run_is_on_both_lines():
 
 
 # The full study's observed orders of the window-mean segment-force error (slopes against
-# the finest run; docs/work-precision/report.md): the quick grid must find the same within
-# 0.3 (measured on the quick grid: QUICK_MEASURED).
-FULL_ORDERS = {"h": math.nan, "dt": math.nan}
-QUICK_MEASURED = {"h": math.nan, "dt": math.nan}
+# the finest run; docs/work-precision/report.md, 2 ranks, 853 s): 1.01 in dt, 0.45 in h
+# (P2). The quick grid (1 core, about a minute) finds 1.02 in dt. In h it is on coarser
+# meshes (0.1 to 0.05 against the full study's 0.05 to 0.0175) and finds 2.7: there the
+# whole wall still converges, while on the full study's meshes what is left sits in the
+# switch zone at the bin-hopper transition (the bin wall's lowest three segments and the
+# hopper's top one), whose peak moves between segments as the mesh is refined. So dt is
+# asserted at the full study's order, h only to fall at an order of at least 1.
+FULL_ORDERS = {"dt": 1.01, "h": 0.45}
+MINIMUM_QUICK_ORDER = {"h": 1.0}
 
 
 @pytest.fixture(scope="module")
@@ -120,7 +125,7 @@ def quick(tmp_path_factory):
 
 
 @pytest.mark.parametrize("family, knob", [("h", "mesh_size"), ("dt", "dt")])
-def test_quick_grid_errors_fall_at_the_full_studys_order(quick, family, knob):
+def test_quick_grid_errors_fall_with_h_and_dt(quick, family, knob):
     _, rows = quick
     line = sorted((r for r in rows if r["family"] == family and not r["reference"]),
                   key=lambda r: -r[knob])
@@ -128,7 +133,10 @@ def test_quick_grid_errors_fall_at_the_full_studys_order(quick, family, knob):
     assert all(r["completed"] for r in line)
     assert all(a > b for a, b in zip(errors, errors[1:])), errors  # falls as the step falls
     order = wp.observed_order([r[knob] for r in line], errors)
-    assert abs(order - FULL_ORDERS[family]) <= 0.3, (order, errors)
+    if family in MINIMUM_QUICK_ORDER:
+        assert order >= MINIMUM_QUICK_ORDER[family], (order, errors)
+    else:
+        assert abs(order - FULL_ORDERS[family]) <= 0.3, (order, errors)
 
 
 def test_quick_study_writes_its_outputs(quick):
