@@ -131,6 +131,17 @@ def _plt():
     return plt
 
 
+def _save(fig, path: Path, title: str | None = None) -> Path:
+    """Lay the figure out, write it and free it."""
+    plt = _plt()
+    if title:
+        fig.suptitle(title)
+    fig.tight_layout()
+    fig.savefig(path, dpi=DPI)
+    plt.close(fig)
+    return path
+
+
 def _time_label(scene, t: float) -> str:
     label = f"t = {t:g} s"
     loading = getattr(scene, "loading", None)
@@ -235,10 +246,7 @@ def _pressure_figure(path: Path, rows: list[dict], wall: str, times: list[float]
     side.text(0.0, 0.0, "\n".join(lines), transform=side.transAxes, ha="left", va="bottom",
               fontsize=7.8, linespacing=1.45)
     fig.suptitle(title, fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_bin_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Path:
@@ -324,10 +332,7 @@ def plot_discharge_rate(path: Path, history_rows: list[dict], scene) -> Path | N
         ax.annotate(f"{skipped} failed (non-converged) attempt(s) not shown", xy=(0.99, 0.02),
                     xycoords="axes fraction", ha="right", fontsize=7.5, color="0.35")
     ax.set_title(f"{scene.name}: discharge and inflow rates", fontsize=11)
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path)
 
 
 def plot_discharge_figures(directory: Path, wall_rows: list[dict], history_rows: list[dict],
@@ -386,11 +391,7 @@ def plot_work_precision(path: Path, rows: list[dict]) -> Path:
         ax.set_title(label)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    fig.suptitle("Work against precision (each family against its own finest run)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path, "Work against precision (each family against its own finest run)")
 
 
 def plot_convergence(path: Path, rows: list[dict], orders: dict) -> Path:
@@ -422,8 +423,4 @@ def plot_convergence(path: Path, rows: list[dict], orders: dict) -> Path:
         ax.set_ylabel("error (% of the largest)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
-    fig.suptitle("Observed convergence (against the finest run of each family)")
-    fig.tight_layout()
-    fig.savefig(path, dpi=DPI)
-    plt.close(fig)
-    return path
+    return _save(fig, path, "Observed convergence (against the finest run of each family)")

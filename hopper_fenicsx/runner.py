@@ -242,11 +242,15 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         log = progress.message  # a retry's line goes above the live progress line
     _arm(stop_requested)  # after every mesh read (see StopOnSignals)
     try:
-        shout = _rank0_print(comm)  # a warning is shown even with -q; -q has no live line
+        shout = _rank0_print(comm)
+
+        def warn(line):  # shown even with -q (which has no live line to write above)
+            if progress is not None:
+                progress.message(f"warning: {line}")
+            else:
+                shout(f"warning: {line}", file=sys.stderr)
         record = simulate(problem, on_output=on_output, log=log, progress=progress,
-                          warn=lambda line: (progress.message if progress is not None else
-                                             lambda text: shout(text, file=sys.stderr))(
-                                                 f"warning: {line}"),
+                          warn=warn,
                           resume=loop, on_checkpoint=on_checkpoint,
                           stop_requested=stop_requested)
         if progress is not None:

@@ -294,6 +294,7 @@ class Outcome:
 
 
 def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
+    from mpi4py import MPI
     from ..runner import run_scene
     from ..io import read_csv
     window = [f"time.t_end={spec.t_end}",
@@ -306,7 +307,7 @@ def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
         result = run_scene(scene, directory / run.name, comm, quiet=True)
     except SolverError as err:
         return Outcome(run, ok=False, message=str(err).splitlines()[0][:300])
-    wall_s = comm.allreduce(time.perf_counter() - start, op=_max())
+    wall_s = comm.allreduce(time.perf_counter() - start, op=MPI.MAX)
     cpu_s = comm.allreduce(time.process_time() - cpu)
     outcome = Outcome(run, ok=True, dofs=int(result.summary["dofs"]),
                       steps=int(result.summary["steps"]),
@@ -320,11 +321,6 @@ def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
         outcome.janssen = janssen_model_error(rows, scene)
     result.problem = None  # free the PETSc objects before the next run
     return outcome
-
-
-def _max():
-    from mpi4py import MPI
-    return MPI.MAX
 
 
 # ----------------------------------------------------------------------------- errors
