@@ -304,12 +304,24 @@ def viscous_stress(v, mu):
     return 2 * mu * (d - ufl.tr(d) / 3 * ufl.Identity(2))
 
 
-def _needs_step_viscosity(scene) -> bool:
-    """Non-associated Mohr-Coulomb (psi < phi), where the rate-independent step loses
-    ellipticity; associated flow (psi = phi) converged without it on every mesh tried."""
+def _non_associated(scene) -> bool:
+    """Non-associated Mohr-Coulomb (psi < phi), whose rate-independent step loses
+    ellipticity at first yield; associated flow (psi = phi) converged without a step
+    viscosity on every mesh and step tried."""
     material = scene.material
-    return (material.model == "mohr_coulomb" and material.psi < material.phi
-            and scene.solver.step_viscosity > 0)
+    return material.model == "mohr_coulomb" and material.psi < material.phi
+
+
+def _needs_step_viscosity(scene) -> bool:
+    if not _non_associated(scene):
+        return False
+    solver = scene.solver
+    if scene.loading.quasi_static:
+        return solver.step_viscosity > 0
+    # Dynamic: only where the top-up is positive at the scene's step (retries only shorten
+    # it); the paper's discharge at its dt = 0.002 has mu = 1e-2 E dt and gets no term.
+    return (solver.dynamic_step_viscosity * scene.material.E * scene.time.dt
+            > scene.material.viscosity * (1 + 1e-9))
 
 
 def bulk_terms(ctx: FormContext, material, scene) -> dict:
@@ -334,6 +346,18 @@ def bulk_terms(ctx: FormContext, material, scene) -> dict:
         predicted = ctx.v_n if ctx.v_predicted is None else ctx.v_predicted
         terms["step_viscosity"] = scene.solver.step_viscosity * ctx.E * ctx.dt * ufl.inner(
             ufl.grad(ctx.v - predicted), ufl.grad(w)) * ctx.dx
+    if not scene.loading.quasi_static and _needs_step_viscosity(scene):
+        # The dynamic steps' version: the material's viscosity topped up to
+        # dynamic_step_viscosity * E * dt by a dashpot on the step's change of velocity.
+        # The gate opening at dt = 0.01 and 0.02 (mu / (E dt) = 2e-3 and 1e-3) took 40-70
+        # Newton iterations a step and a line-search failure without it, 8-24 with a total
+        # of 1e-2 E dt (the ratio the paper's viscosity has at its own dt). The dashpot
+        # acts on v - v^n, O(dt) per step like backward Euler's own error, and vanishes in
+        # a steady flow and as dt falls to mu / (1e-2 E).
+        top_up = ufl.max_value(
+            scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - scene.material.viscosity, 0.0)
+        terms["step_viscosity"] = top_up * ufl.inner(
+            ufl.grad(ctx.v - ctx.v_n), ufl.grad(w)) * ctx.dx
     if not scene.loading.quasi_static:
         terms["inertia"] = rho * ctx.inverse_dt * ufl.dot(ctx.v - ctx.v_n, w) * ctx.dx
         terms["momentum_convection"] = rho * ufl.dot(ufl.grad(ctx.v) * ctx.v, w) * ctx.dx

@@ -227,7 +227,7 @@ class Problem:
         if loading.quasi_static:
             previous = self._load_rate
             self.predictor_scale = rate / previous if previous else 1.0
-        if "step_viscosity" in self.terms:  # the only term that reads it
+        if loading.quasi_static and "step_viscosity" in self.terms:  # its only reader
             self.v_predicted.x.array[:] = self.predictor_scale * self.v_n.x.array
         self._pending_load_rate = rate
         for boundary in self.boundaries:

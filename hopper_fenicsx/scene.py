@@ -314,6 +314,10 @@ class SolverSpec:
     # the step's change of velocity, which makes the rate-independent step solvable on any
     # mesh (forms.bulk_terms); 0: none, the step's own equations.
     step_viscosity: float = 3e-2
+    # Dynamic Mohr-Coulomb scenes: the material's viscosity topped up to
+    # dynamic_step_viscosity * E * dt where it is below (steps longer than the paper's);
+    # 0: never.
+    dynamic_step_viscosity: float = 1e-2
     petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
 
     def __post_init__(self):
@@ -336,6 +340,8 @@ class SolverSpec:
         _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
         _require(0 <= self.step_viscosity <= 1, "solver.step_viscosity",
                  f"must lie in [0, 1], got {self.step_viscosity}")
+        _require(0 <= self.dynamic_step_viscosity <= 1, "solver.dynamic_step_viscosity",
+                 f"must lie in [0, 1], got {self.dynamic_step_viscosity}")
 
 
 @dataclass(frozen=True)

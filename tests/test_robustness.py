@@ -148,19 +148,18 @@ def test_surcharge_applied_at_once_or_ramped(shared_dir, comm, pressure):
 # Measured on 618dba0 (the frozen-Jacobian GMRES default) over the same window, the gate
 # opening (t <= 0.04 s): 21.3 iterations a step and no retry at dt = 0.005, 25.4 and 2
 # retries at 0.01, 25.4 and 3 retries at 0.02 (step 1 failed and was halved); 30, 133 and
-# 197 s on one core. This code (1f6adb9 and later) takes 8-18 s; its retries and
-# iterations a step are not all below those (README "Solver modes": at 0.005 one retry, at
-# 0.01 no retry but 51 iterations a step, and the counts move with a 0.2% change of the
-# filled state), so this asserts what holds: the steps converge well inside
-# max_iterations, no more retries than 618dba0 at 0.01 and 0.02 (one at 0.005), and the
-# physics of the opening.
-@pytest.mark.parametrize("dt, retries", [(0.005, 1), (0.01, 2), (0.02, 3)])
-def test_discharge_with_larger_steps(shared_dir, comm, dt, retries):
+# 197 s on one core. With the dynamic step viscosity (the viscosity topped up to
+# 1e-2 E dt) this code took 11.6, 14.0 and 20.5 iterations a step and no retry (without
+# it 13.5 and 1 retry, 51 and none, 51 and 1: the rate-independent step is close to
+# ill-posed there), so this asserts fewer of both, and the physics of the opening.
+@pytest.mark.parametrize("dt, before", [(0.005, 21.3), (0.01, 25.4), (0.02, 25.4)])
+def test_discharge_with_larger_steps(shared_dir, comm, dt, before):
     scene, result = run(shared_dir, comm, "discharge",
                         [f"time.dt={dt}", "time.t_end=0.04", "output.times=[]"], f"dt-{dt}")
     summary = result.summary
-    assert summary["mean_iterations_per_step"] < 0.5 * scene.solver.max_iterations
-    assert summary["retries"] <= retries
+    assert "step_viscosity" in summary["terms"]
+    assert summary["mean_iterations_per_step"] < before
+    assert summary["retries"] == 0
     assert summary["fast_final_contraction_fraction"] >= 0.9
     history = [h for h in read_csv(result.directory / "history.csv") if h["converged"] == 1]
     assert history[-1]["discharge_rate"] > 0
