@@ -24,7 +24,7 @@ deps:  ## install the Debian packages that are missing (nothing else is download
 	fi
 
 demo: deps  ## the main job: the paper's discharge on 2 cores, write results/discharge
-	$(MPIRUN) -n 2 $(PYTHON) run.py discharge -o $(OUT)
+	$(PYTHON) run.py -n 2 discharge -o $(OUT)
 
 test: deps test-serial test-parallel  ## the whole suite, serial then under mpirun -n 2
 

@@ -1,9 +1,19 @@
 #!/usr/bin/python3
 """Command line: run.py SCENE [-o DIR] [--set KEY=VALUE ...] [--petsc "..."], or
-run.py study NAME [...] (hopper_fenicsx.studies: work-precision)."""
+run.py study NAME [...] (hopper_fenicsx.studies: work-precision); `run.py -n N ...` runs
+either on N MPI ranks (hopper_fenicsx.launcher: mpirun, with a clean Ctrl-C)."""
+import os
 import sys
 
-from hopper_fenicsx.runner import main
+from hopper_fenicsx.launcher import launch, split_ranks
 
 if __name__ == "__main__":
+    try:
+        ranks, rest = split_ranks(sys.argv[1:])
+    except ValueError as err:
+        print(f"error: {err}", file=sys.stderr)
+        sys.exit(2)
+    if ranks is not None:
+        sys.exit(launch(ranks, rest, os.path.abspath(__file__)))
+    from hopper_fenicsx.runner import main  # MPI starts here, in the ranks only
     sys.exit(main())

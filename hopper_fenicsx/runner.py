@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
+import os
 import shlex
 import shutil
 import signal
@@ -20,6 +21,7 @@ from mpi4py import MPI
 
 from . import compat, io
 from .errors import SceneError, SolverError
+from .launcher import FORWARDED, LAUNCHED
 from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
 from .progress import Progress
@@ -45,19 +47,21 @@ def _rank0_print(comm):
 
 class StopOnSignals:
     """SIGINT and SIGTERM ask the run to stop after the step in progress; calling the
-    object (collective) tells every rank the same: the signal's number, or 0.
+    object (collective) tells every rank the same: the signal's number, or 0. SIGUSR2 is
+    the launcher's Ctrl-C (`run.py -n N`, hopper_fenicsx.launcher: mpirun forwards it, not
+    SIGINT) and counts as SIGINT.
 
     gmsh takes Python's SIGINT handler over when it is imported (4.8) or initialised
     (4.13) and puts back another one afterwards, so the handlers are armed again once the
     meshes are read, just before a time loop starts."""
 
-    SIGNALS = (signal.SIGINT, signal.SIGTERM)
+    SIGNALS = (signal.SIGINT, signal.SIGTERM, FORWARDED)
 
     def __init__(self, comm):
         self.comm, self.number, self.previous = comm, 0, {}
 
     def _handler(self, number, frame):
-        self.number = self.number or number
+        self.number = self.number or int(signal.SIGINT if number == FORWARDED else number)
 
     def arm(self) -> None:
         for number in self.SIGNALS:
@@ -358,6 +362,15 @@ def _fast_fraction(steps: list[dict], below: float = 0.01) -> float:
     return sum(1 for c in contractions if c < below) / len(contractions)
 
 
+def _command_prefix(comm) -> list[str]:
+    """How this run was started, for the line that says how to continue it."""
+    if comm.size == 1:
+        return ["run.py"]
+    if os.environ.get(LAUNCHED) == str(comm.size):
+        return ["run.py", "-n", str(comm.size)]
+    return ["mpirun", "-n", str(comm.size), "run.py"]
+
+
 def main(argv=None) -> int:
     given = list(sys.argv[1:] if argv is None else argv)
     if given[:1] == ["study"]:  # run.py study NAME ...: hopper_fenicsx.studies
@@ -406,7 +419,8 @@ def main(argv=None) -> int:
         if stop.directory is None:
             return fail(128 + stop.signal_number, f"{name}: {stop}; nothing was written")
         given = list(sys.argv[1:] if argv is None else argv)
-        command = shlex.join(["run.py", *given] + ([] if args.resume else ["--resume"]))
+        command = shlex.join([*_command_prefix(comm), *given]
+                             + ([] if args.resume else ["--resume"]))
         return fail(128 + stop.signal_number,
                     f"{name}: {stop}; the output so far and a checkpoint are in "
                     f"{stop.directory}; continue with: {command}")

@@ -2,6 +2,7 @@
 resumed ends with the same wall pressures and step sequence as an uninterrupted one, a
 finished run extends to a later t_end, and a resume that does not fit is refused."""
 import os
+import shlex
 import signal
 import subprocess
 import sys
@@ -151,3 +152,31 @@ def test_a_serial_checkpoint_resumes_on_two_ranks(tmp_path, reference, run_cli):
     assert [keys[i] for i in final] == [reference_keys[i] for i in final_reference]
     assert np.max(np.abs(values[final] - reference_values[final_reference])) < \
         1e-6 * np.max(np.abs(reference_values))
+
+
+def test_ctrl_c_on_two_ranks_ends_in_one_line_and_resumes(tmp_path, reference):
+    """`run.py -n 2`: mpirun given Ctrl-C itself would exit with 1 whatever the ranks do,
+    so the launcher turns it into SIGUSR2, which mpirun forwards (hopper_fenicsx.launcher):
+    exit 130, one line, and the run continues on two ranks to the serial result."""
+    out = tmp_path / "run"
+    env = {**environment(), "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}
+    command = [sys.executable, str(ROOT / "run.py"), "-n", "2", "discharge", "-o", str(out), *SHORT]
+    process = subprocess.Popen(command, cwd=ROOT, env=env, stdout=subprocess.PIPE,
+                               stderr=subprocess.PIPE, text=True)
+    checkpoint = out.with_name(out.name + ".partial") / "checkpoint.h5"
+    deadline = time.monotonic() + 120
+    while not checkpoint.exists() and process.poll() is None and time.monotonic() < deadline:
+        time.sleep(0.05)
+    process.send_signal(signal.SIGINT)
+    _, stderr = process.communicate(timeout=120)
+    err = stderr.strip().splitlines()
+    assert process.returncode == 130, err
+    assert len(err) == 1 and err[0].startswith("error: SIGINT: interrupted after step "), err
+    assert err[0].endswith("continue with: " + shlex.join(["run.py", *command[2:], "--resume"]))
+    done = subprocess.run([*command, "--resume"], cwd=ROOT, env=env, capture_output=True,
+                          text=True, timeout=300)
+    assert done.returncode == 0, done.stderr
+    keys, values = pressures(out)
+    reference_keys, reference_values = pressures(reference)
+    assert keys == reference_keys
+    assert np.max(np.abs(values - reference_values)) < 1e-6 * np.max(np.abs(reference_values))

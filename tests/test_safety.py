@@ -1,24 +1,53 @@
 """A scene file is data and output never replaces what the program did not make: the
 attacks and accidents of the reliability issue, each answered by exit 2 in one line naming
-the field, with the user's files untouched and nothing written."""
+the field, with the user's files untouched and nothing written.
+
+Also under `mpirun -n 2` (marked parallel): there every rank must reach the same answer
+(a check that only rank 0 made would leave the other rank waiting), rank 0 alone prints
+the line, and the folders are the same for both ranks."""
 import os
 import textwrap
+from pathlib import Path
 
 import pytest
+from mpi4py import MPI
 
 from hopper_fenicsx import SceneError, load_scene
 from hopper_fenicsx.io import MARKER
 from hopper_fenicsx.runner import main
 
+pytestmark = pytest.mark.parallel
+COMM = MPI.COMM_WORLD
+
+
+@pytest.fixture
+def tmp_path(tmp_path):
+    """pytest's tmp_path, rank 0's for every rank: the output folders are shared."""
+    shared = Path(COMM.bcast(str(tmp_path) if COMM.rank == 0 else None, root=0))
+    yield shared
+    COMM.Barrier()
+
+
+def on_root(write) -> None:
+    """Make a test's files once (rank 0), before any rank reads them."""
+    if COMM.rank == 0:
+        write()
+    COMM.Barrier()
+
 
 def run(capsys, *arguments):
+    """(status, rank 0's stderr lines) on every rank, once every rank has returned."""
     status = main([*map(str, arguments), "-q"])
-    return status, capsys.readouterr().err.strip().splitlines()
+    err = capsys.readouterr().err.strip().splitlines()
+    if COMM.rank > 0:
+        assert err == []  # only rank 0 prints
+    COMM.Barrier()
+    return status, COMM.bcast(err, root=0)
 
 
 def refused(capsys, field, *arguments):
     status, err = run(capsys, *arguments)
-    assert status == 2, err
+    assert COMM.allgather(status) == [2] * COMM.size, err
     assert len(err) == 1 and err[0].startswith(f"error: {field}"), err
     return err[0]
 
@@ -26,15 +55,18 @@ def refused(capsys, field, *arguments):
 # --- scene files run no code -------------------------------------------------------------
 def script_scene(folder, witness):
     """A scene whose mesh.script would create `witness` as soon as it is imported."""
-    (folder / "evil.py").write_text(f"open({str(witness)!r}, 'w').write('ran')\n"
-                                    "def build_model():\n    pass\n")
     path = folder / "evil.toml"
-    path.write_text(textwrap.dedent("""
-        [mesh]
-        script = "evil.py"
-        [boundaries.bottom]
-        kind = "rigid"
-        """))
+
+    def write():
+        (folder / "evil.py").write_text(f"open({str(witness)!r}, 'w').write('ran')\n"
+                                        "def build_model():\n    pass\n")
+        path.write_text(textwrap.dedent("""
+            [mesh]
+            script = "evil.py"
+            [boundaries.bottom]
+            kind = "rigid"
+            """))
+    on_root(write)
     return path
 
 
@@ -62,7 +94,7 @@ def test_polygon_coordinates_are_constant_expressions_only(tmp_path, capsys, mon
 def polygon_scene(folder, polygon="[[0, 0], [1, 0], [1, 1], [0, 1]]",
                   edges='["bottom", "right", "top", "left"]', size="0.25", name="square"):
     path = folder / "square.toml"
-    path.write_text(textwrap.dedent(f"""
+    on_root(lambda: path.write_text(textwrap.dedent(f"""
         name = "{name}"
         [mesh]
         polygon = {polygon}
@@ -80,7 +112,7 @@ def polygon_scene(folder, polygon="[[0, 0], [1, 0], [1, 1], [0, 1]]",
         figures = false
         [boundaries.bottom]
         kind = "rigid"
-        """))
+        """)))
     return path
 
 
@@ -127,8 +159,10 @@ def test_scene_name_is_not_a_path(tmp_path, capsys, monkeypatch, name):
 
 # --- the output folder -------------------------------------------------------------------
 def user_folder(path):
-    path.mkdir()
-    (path / "thesis.tex").write_text("years of work")
+    def write():
+        path.mkdir()
+        (path / "thesis.tex").write_text("years of work")
+    on_root(write)
     return path
 
 
@@ -144,7 +178,7 @@ def test_a_user_folder_in_the_way_is_never_replaced(tmp_path, capsys, which):
 
 def test_a_user_file_in_the_way_is_never_replaced(tmp_path, capsys):
     out = tmp_path / "o"
-    out.write_text("data")
+    on_root(lambda: out.write_text("data"))
     refused(capsys, "-o", polygon_scene(tmp_path), "-o", out)
     assert out.read_text() == "data"
 
@@ -152,17 +186,17 @@ def test_a_user_file_in_the_way_is_never_replaced(tmp_path, capsys):
 @pytest.mark.parametrize("where", [".", "/", "{tmp}/file/below"])
 def test_unusable_output_paths_exit_2(tmp_path, capsys, monkeypatch, where):
     monkeypatch.chdir(tmp_path)
-    (tmp_path / "file").write_text("data")
+    on_root(lambda: (tmp_path / "file").write_text("data"))
     refused(capsys, "-o", polygon_scene(tmp_path), "-o", where.format(tmp=tmp_path))
     assert (tmp_path / "file").read_text() == "data"
 
 
 def test_a_folder_of_ours_is_replaced_and_an_empty_one_used(tmp_path, capsys):
     out = tmp_path / "o"
-    out.mkdir()  # empty: nothing to lose
+    on_root(out.mkdir)  # empty: nothing to lose
     assert run(capsys, polygon_scene(tmp_path), "-o", out)[0] == 0
     assert (out / MARKER).is_file()
-    (out / "stale.txt").write_text("from the first run")
+    on_root(lambda: (out / "stale.txt").write_text("from the first run"))
     assert run(capsys, polygon_scene(tmp_path), "-o", out)[0] == 0  # ours: replaced
     assert not (out / "stale.txt").exists() and (out / "summary.json").exists()
     assert sorted(os.listdir(tmp_path)) == ["o", "square.toml"]
@@ -186,14 +220,17 @@ def test_unreadable_mesh_files_exit_2(tmp_path, capsys, damage):
     from hopper_fenicsx.scene import MESH_DIR
     mesh = tmp_path / "mesh.msh"
     text = (MESH_DIR / "bin_hopper_full.msh").read_bytes()
-    if damage == "truncated":  # the names survive, the elements do not
-        mesh.write_bytes(text[: len(text) * 6 // 10])
-    elif damage == "garbled":
-        mesh.write_bytes(b"$MeshFormat\n\x00\x01garbage\n")
-    elif damage == "empty":
-        mesh.write_bytes(b"")
-    else:
-        mesh.mkdir()
+
+    def write():
+        if damage == "truncated":  # the names survive, the elements do not
+            mesh.write_bytes(text[: len(text) * 6 // 10])
+        elif damage == "garbled":
+            mesh.write_bytes(b"$MeshFormat\n\x00\x01garbage\n")
+        elif damage == "empty":
+            mesh.write_bytes(b"")
+        else:
+            mesh.mkdir()
+    on_root(write)
     refused(capsys, "mesh.file", "fill", "--set", f"mesh.file={mesh}", "-o", tmp_path / "o")
     assert not (tmp_path / "o").exists() and not (tmp_path / "o.partial").exists()
 
