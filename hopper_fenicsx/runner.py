@@ -25,7 +25,7 @@ from .launcher import FORWARDED, LAUNCHED
 from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
 from .progress import Progress
-from . import checkpoint
+from . import checkpoint, time_error
 from .solver import Interrupted, check_petsc_options, simulate
 
 
@@ -36,6 +36,9 @@ class RunResult:
     wall_rows: list  # rank 0 only (empty elsewhere)
     history: list
     problem: Problem
+    # time.error_estimate: {T: {wall: (s, p_n, tau)}}, the wall profiles' means over the
+    # window before each estimate time (rank 0; time_error.WindowMeans.profiles)
+    window_means: dict | None = None
 
 
 def _rank0_print(comm):
@@ -148,6 +151,64 @@ def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
     return problem
 
 
+def _estimate_times(scene: Scene) -> list[float]:
+    """The times a time-error estimate is stated at: the output times of the run, and its
+    end."""
+    end = scene.time.t_end
+    return sorted({t for t in scene.output.times if 0 < t < end * (1 + 1e-12)} | {end})
+
+
+def _sampler(problem, stations, means, comm):
+    """on_step for simulate: the committed state's wall stations into `means` (rank 0)
+    at the steps its windows need. Collective: every rank decides alike from t."""
+    def on_step(t):
+        if not means.wants(t):
+            return
+        with problem.committed_state():
+            rows = stations.rows(t)
+        if comm.rank == 0:
+            means.add(t, rows)
+    return on_step
+
+
+def _time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_requested,
+                         first) -> dict:
+    """time.error_estimate: the companion run at 2 dt from the same initial state (the
+    preceding scene's, rerun if this run was resumed), in memory, and the estimate
+    (time_error.estimate); on rank 0. A companion that fails is reported, not fatal."""
+    dt = 2 * scene.time.dt
+    twin = scene.replace(time=dataclasses.replace(scene.time, dt=dt, error_estimate=False))
+    label = f"{scene.name} (time-error companion, dt = {dt:g} s)"
+    try:
+        preceding = _preceding_scene(twin)
+        if preceding is not None and first is None:
+            first = _run_preceding(preceding, label, mesh_file, comm, log, quiet,
+                                   stop_requested)
+        problem = Problem(twin, comm, mesh_file=mesh_file,
+                          mesh=None if first is None else (first.mesh, first.facet_tags))
+        if first is not None:
+            problem.load_state(first)
+        problem.apply_initial_velocity()
+        twin_means = time_error.WindowMeans(means.times, dt=dt)
+        on_step = _sampler(problem, io.WallStations(problem), twin_means, comm)
+        on_step(0.0)
+        progress = _progress(label, twin.time.t_end, comm, quiet)
+        _arm(stop_requested)
+        record = simulate(problem, log=lambda *a, **k: None, progress=progress,
+                          on_step=on_step, stop_requested=stop_requested)
+        if progress is not None:
+            progress.close()
+    except SolverError as err:
+        log(f"{label}: failed, no estimate: {err.args[0]}")
+        return {"failed": str(err.args[0])[:300], "companion_dt": dt}
+    log(f"{label}: {record.steps} steps, {record.iterations} iterations, "
+        f"{record.runtime_s:.1f} s")
+    if comm.rank != 0:
+        return {}
+    return {**time_error.estimate(means.profiles(), twin_means.profiles()),
+            "companion_dt": dt, "window_s": means.window}
+
+
 def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
               resume: bool = False, stop_requested=None) -> RunResult:
     """Run `scene` and write fields, wall pressures, history and summary into `directory`.
@@ -176,7 +237,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         check_petsc_options(preceding.solver)
     staged = io.StagedDirectory(Path(directory), comm, resume=resume)
     out = staged.path
-    loop, extra = None, {}
+    loop, extra, first = None, {}, None
     try:
         if resume:
             _check_resumable(scene, out)
@@ -235,8 +296,20 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
             io.write_csv(out / "wall_pressure.csv", io.WALL_COLUMNS, wall_rows)
             io.write_csv(out / "reactions.csv", io.REACTION_COLUMNS, reaction_rows)
 
+    # time.error_estimate: this run's window means, for the companion at 2 dt to meet.
+    means, on_step = None, None
+    if scene.time.error_estimate:
+        means = time_error.WindowMeans(_estimate_times(scene), dt=scene.time.dt)
+        if comm.rank == 0 and "time_error_means" in extra:
+            means.restore(extra["time_error_means"])
+        on_step = _sampler(problem, stations, means, comm)
+        if not resume:
+            on_step(0.0)
+
     def on_checkpoint(loop_state):
         state = {"wall_rows": wall_rows, "reaction_rows": reaction_rows, "written": written}
+        if means is not None:
+            state["time_error_means"] = means.state()
         checkpoint.write(out, problem, loop_state, state if comm.rank == 0 else {})
 
     if scene.initial.from_scene and not resume:
@@ -254,11 +327,15 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
             else:
                 shout(f"warning: {line}", file=sys.stderr)
         record = simulate(problem, on_output=on_output, log=log, progress=progress,
-                          warn=warn,
+                          warn=warn, on_step=on_step,
                           resume=loop, on_checkpoint=on_checkpoint,
                           stop_requested=stop_requested)
         if progress is not None:
             progress.close()
+        time_error_estimate = None
+        if means is not None:
+            time_error_estimate = _time_error_estimate(scene, means, mesh_file, comm, log,
+                                                       quiet, stop_requested, first)
     except Interrupted as stop:
         if progress is not None:
             progress.close()
@@ -311,6 +388,8 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
     if converged and "discharge_rate" in converged[-1]:
         summary["final_discharge_rate"] = converged[-1]["discharge_rate"]
         summary["final_inflow_rate"] = converged[-1]["inflow_rate"]
+    if time_error_estimate is not None:
+        summary["time_error_estimate"] = time_error_estimate
     if comm.rank == 0:
         io.write_history(out, scene.output, record.history)
         io.write_json(out / "summary.json", summary)
@@ -324,7 +403,8 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
         f"{record.factorisations} factorisations, {summary['runtime_s']:.1f} s; "
         f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
-    return RunResult(final, summary, wall_rows, record.history, problem)
+    return RunResult(final, summary, wall_rows, record.history, problem,
+                     None if means is None or comm.rank != 0 else means.profiles())
 
 
 def _flat(data: dict, prefix: str = "") -> dict:

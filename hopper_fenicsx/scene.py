@@ -257,6 +257,9 @@ class TimeSpec:
     # Cap on the stress convection's Courant number (0: no cap). The explicit upwind
     # convection of a dynamic scene is bounded only for CFL <= 1 (convection.py).
     max_cfl: float = 0.5
+    # Also run a companion at 2 dt and state this run's time-discretisation error of the
+    # wall pressures in summary.json (time_error.py); costs about half a run more.
+    error_estimate: bool = False
 
     def __post_init__(self):
         _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")

@@ -610,10 +610,11 @@ class Interrupted(Exception):
 
 
 def simulate(problem, on_output=None, log=print, progress=None, resume: dict | None = None,
-             on_checkpoint=None, stop_requested=None, warn=None) -> RunRecord:
+             on_checkpoint=None, stop_requested=None, warn=None, on_step=None) -> RunRecord:
     """Backward Euler from t = 0 (or a checkpoint's loop state `resume`) to t_end.
 
-    After each accepted step: `progress.update(t, steps, retries)` (progress.Progress),
+    After each accepted step: `on_step(t)` (collective), `progress.update(t, steps,
+    retries)` (progress.Progress),
     `on_output(t)` at output steps, `on_checkpoint(loop_state)` every
     `output.checkpoint_every` steps, after output steps and at the end, and
     `stop_requested()` (collective: a signal number, or 0) which, if set, checkpoints and
@@ -697,6 +698,8 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
             step, t = step + 1, t + dt
             stepper.accepted()
             row.update(problem.step_quantities())
+            if on_step is not None:
+                on_step(t)
             if progress is not None:
                 progress.update(t, step, retries)
             due = scene.output.every and step % scene.output.every == 0

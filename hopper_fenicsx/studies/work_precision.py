@@ -47,11 +47,10 @@ import numpy as np
 
 from ..errors import SceneError, SolverError
 from ..scene import load_scene
+from .. import time_error
+from ..wall_measures import GRID, compare_profiles, on_grid as _on_grid, wall_profiles
 
 FAMILIES = ("h", "P1", "dt", "rtol", "mode")
-SEGMENTS = 10
-CORNER = 0.05  # share of a wall's length next to each end reported apart
-GRID = 2001  # points of the common arc-length grid on which runs are compared
 
 
 @dataclass(frozen=True)
@@ -200,28 +199,6 @@ def reference_of(family: str, runs: list[Run], completed=lambda run: True) -> Ru
 
 
 # ----------------------------------------------------------------------------- data
-def wall_profiles(rows: list[dict], t: float) -> dict:
-    """Per wall: (s grid, p_n, tau) at time t on GRID points along the wall, the facet
-    means of the two sides of a full model averaged (each side's own arc length)."""
-    out = {}
-    for wall in sorted({r["wall"] for r in rows}):
-        sides = {}
-        for r in rows:
-            if r["wall"] == wall and abs(r["time"] - t) < 1e-9:
-                sides.setdefault(r["x"] > 0, []).append((r["s"], r["p_n_facet"], r["tau_facet"]))
-        if not sides:
-            continue
-        length = min(max(p[0] for p in side) for side in sides.values())
-        s = np.linspace(0.0, length, GRID)
-        curves = []
-        for side in sides.values():
-            table = np.array(sorted(side))
-            curves.append([np.interp(s, table[:, 0], table[:, k]) for k in (1, 2)])
-        p_n, tau = np.mean(np.array(curves), axis=0)
-        out[wall] = (s, p_n, tau)
-    return out
-
-
 def window_mean(rows: list[dict], t: float, spec: StudySpec) -> dict:
     """Per wall: the profiles averaged over the window before t (the trapezoid rule over
     its samples, which are the run's own stations at every sample time)."""
@@ -238,17 +215,6 @@ def window_mean(rows: list[dict], t: float, spec: StudySpec) -> dict:
         tau = sum(w * prof[wall][2] for w, prof in zip(weights, sampled))
         out[wall] = (s, p, tau)
     return out
-
-
-def segment_forces(s: np.ndarray, values: np.ndarray, segments: int = SEGMENTS) -> np.ndarray:
-    """The force on each of `segments` equal parts of the wall (N per metre depth)."""
-    edges = np.linspace(s[0], s[-1], segments + 1)
-    forces = []
-    for a, b in zip(edges[:-1], edges[1:]):
-        inside = (s >= a - 1e-12) & (s <= b + 1e-12)
-        ds, v = np.diff(s[inside]), values[inside]
-        forces.append(float(np.sum(0.5 * (v[1:] + v[:-1]) * ds)))  # the trapezoid rule
-    return np.array(forces)
 
 
 def discharged_mass(history: list[dict]) -> float:
@@ -324,14 +290,6 @@ def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
 
 
 # ----------------------------------------------------------------------------- errors
-def _on_grid(profile, s_ref):
-    """A (s, p_n, tau) profile resampled on the arc lengths s_ref (the wall lengths of two
-    meshes agree to rounding; the profile is stretched onto the reference's)."""
-    s, p, tau = profile
-    stretched = s * (s_ref[-1] / s[-1])
-    return np.interp(s_ref, stretched, p), np.interp(s_ref, stretched, tau)
-
-
 def errors(outcome: Outcome, reference: Outcome) -> dict:
     """The error measures of `outcome` against `reference` (see the module docstring):
     per wall the worst over the output times, and the summary measures (`segment_normal`,
@@ -343,18 +301,7 @@ def errors(outcome: Outcome, reference: Outcome) -> dict:
     for t, walls_at_t in reference.profiles.items():
         at_t = {}
         for wall in walls:
-            s_ref, p_ref, tau_ref = walls_at_t[wall]
-            p, tau = _on_grid(outcome.profiles[t][wall], s_ref)
-            inner = (s_ref >= CORNER * s_ref[-1]) & (s_ref <= (1 - CORNER) * s_ref[-1])
-            peak = max(float(np.max(np.abs(p_ref))), 1e-300)
-            value = {"profile": float(np.sqrt(np.mean((p - p_ref)[inner] ** 2))) / peak,
-                     "corner": float(np.sqrt(np.mean((p - p_ref)[~inner] ** 2))) / peak}
-            for name, a, b in (("normal", p, p_ref), ("shear", tau, tau_ref)):
-                fa, fb = segment_forces(s_ref, a), segment_forces(s_ref, b)
-                value[f"segment_{name}"] = (float(np.max(np.abs(fa - fb)))
-                                            / max(float(np.max(np.abs(fb))), 1e-300))
-                value[f"resultant_{name}"] = (abs(float(fa.sum() - fb.sum()))
-                                              / max(abs(float(fb.sum())), 1e-300))
+            value = compare_profiles(outcome.profiles[t][wall], walls_at_t[wall])
             for k in measures:
                 key = f"{k}_{wall}"
                 out[key] = max(out.get(key, 0.0), value[k])
@@ -492,6 +439,8 @@ def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) ->
                    "janssen_model": outcome.janssen}
             if outcome.ok and ref_outcome.ok and outcome.profiles:
                 row.update(errors(outcome, ref_outcome))
+            if family == "dt" and outcome.ok and outcome.profiles:
+                row.update(_time_error_estimate(run, runs, outcomes))
                 instant = errors(dataclasses.replace(outcome, profiles=outcome.instant),
                                  dataclasses.replace(ref_outcome, profiles=ref_outcome.instant))
                 row.update({f"{k}_instant": v for k, v in instant.items()
@@ -504,6 +453,21 @@ def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) ->
             rows.append(row)
     columns = sorted({k for r in rows for k in r}, key=lambda k: _column_rank(k))
     return [{k: r.get(k, math.nan) for k in columns} for r in rows]
+
+
+def _time_error_estimate(run: Run, runs: list[Run], outcomes: dict) -> dict:
+    """What `time.error_estimate` would state for this run: its window means against the
+    dt family's run at twice its step (time_error.estimate), as `estimate_M@T`."""
+    twin = next((r for r in runs if "dt" in r.families and math.isclose(r.dt, 2 * run.dt)
+                 and r.mesh_size == run.mesh_size and outcomes[r.key].ok
+                 and outcomes[r.key].profiles), None)
+    if twin is None:
+        return {}
+    found = time_error.estimate(outcomes[run.key].profiles, outcomes[twin.key].profiles)
+    out = {f"estimate_{m}": found[m] for m in ("segment_normal", "profile")}
+    for t, values in found["at"].items():
+        out.update({f"estimate_{m}@{t}": values[m] for m in ("segment_normal", "profile")})
+    return out
 
 
 def _column_rank(key: str):
@@ -613,6 +577,21 @@ def report(spec, base, rows, outcomes, elapsed, ranks, richardson_orders=None) -
         rich = richardson_orders.get(family, math.nan) if family != "P1" else math.nan
         lines.append(f"| {family} | " + " | ".join(
             "n/a" if not math.isfinite(v) else f"{v:.2f}" for v in [*values, rich]) + " |")
+    lines += ["", "## The time-error estimate", "",
+              "What `time.error_estimate = true` states for a run (its window means against "
+              "a run at twice its step; `hopper_fenicsx/time_error.py`), here from the dt "
+              "family's own runs, against the error measured (R) at each compared time.", "",
+              "| dt | estimate: segment forces / profiles | measured (R) | estimate / measured |",
+              "|---|---|---|---|"]
+    for r in (r for r in done if r["family"] == "dt" and "estimate_segment_normal" in r
+              and math.isfinite(r.get("estimate_segment_normal", math.nan))):
+        ratios = [r[f"estimate_{m}@{t:g}"] / _best(r, f"{m}@{t:g}")
+                  for t in spec.times for m in ("segment_normal", "profile")
+                  if _best(r, f"{m}@{t:g}") > 0]
+        span = f"{min(ratios):.2f} to {max(ratios):.2f}" if ratios else "n/a"
+        lines.append(f"| {r['dt']:g} | {pct(r['estimate_segment_normal'])} / "
+                     f"{pct(r['estimate_profile'])} | {pct(_best(r, 'segment_normal'))} / "
+                     f"{pct(_best(r, 'profile'))} | {span} |")
     lines += ["", "## The noise floor", ""]
     for family, what in (("rtol", "nonlinear tolerance"), ("mode", "solver mode")):
         members = [r for r in done if r["family"] == family and not r["reference"]]
