@@ -139,6 +139,7 @@ class Problem:
         self.predictor_scale = 1.0  # initial iterate of a step: predictor_scale * v^n
         self._load_rate = self._pending_load_rate = 0.0
         self._flux_forms = {}
+        self._kinetic_form = None  # compiled on first use (dynamic scenes)
         self._reaction_parts = None  # built on the first reactions()
         self._continuation_forms = None  # built on the first continuation retry
         self._cfl_per_second = 0.0  # of v^n; at rest until a step is committed
@@ -280,7 +281,16 @@ class Problem:
         out = {"discharge_rate": self.mass_flux("outlet"), "inflow_rate": -self.mass_flux("top")}
         if self.convection is not None:
             out["cfl"] = self._cfl_per_second * float(self.ctx.dt.value)
+            out["kinetic_energy"] = self.kinetic_energy()
         return out
+
+    def kinetic_energy(self) -> float:
+        """Of the committed velocity, J per metre depth (collective)."""
+        if self._kinetic_form is None:
+            v = self.v_n
+            self._kinetic_form = dolfinx.fem.form(
+                0.5 * self.scene.material.rho * ufl.dot(v, v) * self.ctx.dx)
+        return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._kinetic_form), op=MPI.SUM)
 
     def commit(self) -> None:
         """The converged step becomes history."""

@@ -25,7 +25,7 @@ from .launcher import FORWARDED, LAUNCHED
 from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
 from .progress import Progress
-from . import checkpoint, time_error
+from . import checkpoint, known_errors, time_error
 from .solver import Interrupted, check_petsc_options, simulate
 
 
@@ -149,6 +149,25 @@ def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
     log(f"{first.name}: {record.steps} steps, {record.iterations} iterations, "
         f"{record.runtime_s:.1f} s")
     return problem
+
+
+def _error_line(summary: dict) -> str:
+    """The run's stated errors in a line (summary.json's `time_error_estimate` and
+    `study_errors`), or ''."""
+    parts = []
+    estimate = summary.get("time_error_estimate") or {}
+    if "segment_normal" in estimate:
+        parts.append(f"time error (companion at dt = {estimate['companion_dt']:g} s) "
+                     f"{100 * estimate['segment_normal']:.2g}% in segment forces, "
+                     f"{100 * estimate['profile']:.2g}% in profiles")
+    study = summary.get("study_errors") or {}
+    known = [f"{kind} {100 * study[kind]['segment_normal']:.2g}% / "
+             f"{100 * study[kind]['profile']:.2g}%" for kind in ("spatial", "temporal")
+             if study.get(kind)]
+    if known:
+        parts.append("the work-precision study's error for this mesh and step (segment "
+                     f"forces / profiles): {', '.join(known)}")
+    return "; ".join(parts)
 
 
 def _estimate_times(scene: Scene) -> list[float]:
@@ -390,6 +409,9 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         summary["final_inflow_rate"] = converged[-1]["inflow_rate"]
     if time_error_estimate is not None:
         summary["time_error_estimate"] = time_error_estimate
+    # The work-precision study's errors for this mesh, degree and dt, where it studied
+    # this scene (known_errors); null where it did not.
+    summary["study_errors"] = known_errors.lookup(scene)
     if comm.rank == 0:
         io.write_history(out, scene.output, record.history)
         io.write_json(out / "summary.json", summary)
@@ -403,6 +425,9 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
         f"{record.factorisations} factorisations, {summary['runtime_s']:.1f} s; "
         f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
+    stated = _error_line(summary)
+    if stated:
+        log(f"{scene.name}: {stated}")
     return RunResult(final, summary, wall_rows, record.history, problem,
                      None if means is None or comm.rank != 0 else means.profiles())
 

@@ -15,6 +15,17 @@ sys.path.insert(0, str(ROOT))
 os.environ.setdefault("MPLBACKEND", "Agg")
 
 
+def pytest_configure(config):
+    """Under mpirun every rank is its own pytest. Rank 0 keeps pytest's numbered temporary
+    folders; the others get one made here (removed at exit), so that two ranks never
+    prune the numbered folders at once (which warned of a folder emptied under the other)."""
+    rank = int(os.environ.get("OMPI_COMM_WORLD_RANK", os.environ.get("PMI_RANK", "0")))
+    if rank > 0 and not config.option.basetemp:
+        import atexit
+        config.option.basetemp = tempfile.mkdtemp(prefix=f"hopper-pytest-rank{rank}-")
+        atexit.register(shutil.rmtree, config.option.basetemp, True)
+
+
 @pytest.fixture(scope="session")
 def comm():
     from mpi4py import MPI

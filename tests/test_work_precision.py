@@ -105,14 +105,17 @@ def test_the_base_run_is_on_both_lines():
 
 
 # The full study's observed orders of the window-mean segment-force error (slopes against
-# the finest run; docs/work-precision/report.md, 2 ranks, 853 s): 1.01 in dt, 0.45 in h
-# (P2). The quick grid (1 core, about a minute) finds 1.02 in dt. In h it is on coarser
-# meshes (0.1 to 0.05 against the full study's 0.05 to 0.0175) and finds 2.7: there the
-# whole wall still converges, while on the full study's meshes what is left sits in the
-# switch zone at the bin-hopper transition (the bin wall's lowest three segments and the
-# hopper's top one), whose peak moves between segments as the mesh is refined. So dt is
-# asserted at the full study's order, h only to fall at an order of at least 1.
-FULL_ORDERS = {"dt": 1.01, "h": 0.45}
+# the finest run; docs/work-precision/report.md, 2 ranks, 788 s): 1.50 in dt, 0.45 in h
+# (P2). In dt the slope is above backward Euler's 1 because above dt = 0.002 the dynamic
+# step viscosity (1e-2 E dt - mu) adds an error that grows with dt (Richardson's order of
+# the three finest levels is 1.00); the quick grid (1 core, about half a minute) finds
+# 1.77 on its coarser mesh. In h it is on coarser meshes (0.1 to 0.05 against the full
+# study's 0.05 to 0.0175) and finds 2.7: there the whole wall still converges, while on
+# the full study's meshes what is left sits in the switch zone at the bin-hopper
+# transition (the bin wall's lowest three segments and the hopper's top one), whose peak
+# moves between segments as the mesh is refined. So dt is asserted at the full study's
+# order, h only to fall at an order of at least 1.
+FULL_ORDERS = {"dt": 1.50, "h": 0.45}
 MINIMUM_QUICK_ORDER = {"h": 1.0}
 
 

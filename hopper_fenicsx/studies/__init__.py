@@ -9,7 +9,7 @@ import importlib
 import sys
 
 # name -> module (imported on use: a study pulls in dolfinx and matplotlib)
-STUDIES = {"work-precision": "work_precision"}
+STUDIES = {"work-precision": "work_precision", "stability": "stability"}
 
 
 def main(argv: list[str]) -> int:

@@ -47,7 +47,7 @@ import numpy as np
 
 from ..errors import SceneError, SolverError
 from ..scene import load_scene
-from .. import time_error
+from .. import known_errors, time_error
 from ..wall_measures import GRID, compare_profiles, on_grid as _on_grid, wall_profiles
 
 FAMILIES = ("h", "P1", "dt", "rtol", "mode")
@@ -397,6 +397,8 @@ def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[di
         orders = {family: found[0] for family, found in richardson.items()}
         (directory / "report.md").write_text(report(spec, base, rows, outcomes, elapsed,
                                                     comm.size, orders))
+        io.write_json(directory / "known_errors.json", known_errors.build(
+            base, rows, study_window(spec), _best))
     say(f"study: {len(runs)} runs in {elapsed:.0f} s; output in {directory}")
     return comm.bcast(rows, root=0)
 
@@ -468,6 +470,16 @@ def _time_error_estimate(run: Run, runs: list[Run], outcomes: dict) -> dict:
     for t, values in found["at"].items():
         out.update({f"estimate_{m}@{t}": values[m] for m in ("segment_normal", "profile")})
     return out
+
+
+def study_window(spec: StudySpec) -> str:
+    """How the study measured, in a line (known_errors.json's `window`)."""
+    return (f"work-precision study: t = 0 to {spec.t_end:g} s, pressures as means over the "
+            f"{spec.window:g} s before t = {', '.join(f'{t:g}' for t in spec.times)} s, the worst "
+            "time and wall; `segment_normal`: the worst of ten wall segments' normal force, "
+            "`profile`: the RMS of the facet-mean normal pressure without the ends, each "
+            "relative to the wall's largest; spatial at the study's base dt, temporal on its "
+            "base mesh, against Richardson's extrapolation where there was one")
 
 
 def _column_rank(key: str):

@@ -1,0 +1,346 @@
+"""Stability atlas: stiff and extreme variations of the fill and the discharge, each run
+with the default solver settings under a time and a memory limit, and classified.
+
+    run.py study stability -o DIR [--quick] [--jobs N] [--only NAME,...]
+
+From Python: `run_atlas(cases, directory)` with `CASES` (or `QUICK`).
+
+Each case is `run.py SCENE --set ...` in a process of its own (so that a crash, a hang or
+running out of memory is an outcome, not the end of the study). Outcomes:
+- `completed`: exit 0, and every number it wrote is finite;
+- `stopped`: exit 1 with the one-line diagnosis (step, time, reason) and the last good
+  state kept in DIR.failed;
+- `refused`: exit 2, a scene the program does not take (one line naming the field);
+- `non-finite`: exit 0 but a NaN or inf in an output;
+- `crashed`: any other exit or a traceback; `hung`: over the time limit; `out of memory`.
+Then checks of the physics that could fail, on what a completed case wrote:
+- `pressure_bound`: the largest wall pressure over rho g (depth below the fill's top) at
+  that point of the wall, the hydrostatic bound (<= 1: no wall carries more than a fluid);
+- `kinetic`: the largest kinetic energy over the fill's potential energy rho g H (per
+  metre depth, the energy a total collapse could release) (<= 1);
+- `rate_sign`: the discharge rate finite and never negative (no flow back in through the
+  outlet), beyond 1e-6 of its largest;
+- `equilibrium`: summary.json's equilibrium error (quasi-static scenes; < 1e-6).
+
+Outputs: `atlas.csv` (a row a case), `atlas.md`, `atlas.png` (the cases against outcome and
+run time), each case's output under `runs/`.
+"""
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import math
+import os
+import resource
+import subprocess
+import sys
+import time
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[2]
+TIME_LIMIT = 600.0  # s per case
+MEMORY_LIMIT = 4 * 2 ** 30  # bytes of address space per case
+
+SHORT = ("time.t_end=0.1", "output.times=[0.05]")  # a discharge case: the gate opening
+QUIET = ("output.xdmf=false", "output.figures=false")
+
+
+@dataclass(frozen=True)
+class Case:
+    name: str
+    scene: str  # "fill" or "discharge"
+    overrides: tuple = ()
+    group: str = ""
+    expect: str = ""  # what a user should expect (in atlas.md)
+
+    def command(self, directory: Path) -> list[str]:
+        extra = SHORT if self.scene == "discharge" else ()
+        sets = [f"--set={o}" for o in (*extra, *QUIET, *self.overrides)]
+        return [sys.executable, str(ROOT / "run.py"), self.scene, "-o", str(directory), "-q",
+                *sets]
+
+
+def _cases() -> list[Case]:
+    out = []
+
+    def add(name, scene, *overrides, group="", expect=""):
+        out.append(Case(name, scene, tuple(overrides), group, expect))
+
+    for E in ("5e5", "5e10"):
+        add(f"fill E={E}", "fill", f"material.E={E}", group="stiffness")
+        add(f"discharge E={E}", "discharge", f"material.E={E}", group="stiffness")
+    for nu in ("0", "0.45", "0.49", "0.499"):
+        add(f"fill nu={nu}", "fill", f"material.nu={nu}", group="locking")
+    add("fill nu=0.49 P1", "fill", "material.nu=0.49", "solver.degree=1", group="locking",
+        expect="P1 locks as nu -> 0.5: use P2")
+    add("fill phi=0 (Tresca, c=1e4)", "fill", "material.phi=0", "material.psi=0",
+        "material.c=1e4", group="friction angle")
+    for phi in ("10", "45", "60"):
+        add(f"fill phi={phi}", "fill", f"material.phi={phi}", group="friction angle")
+    add("fill psi=phi", "fill", "material.psi=30", group="dilatancy")
+    add("discharge psi=phi", "discharge", "material.psi=30", group="dilatancy")
+    add("discharge c=1e3", "discharge", "material.c=1e3", group="cohesion")
+    add("discharge c=1e5 (an arch)", "discharge", "material.c=1e5", group="cohesion",
+        expect="the cohesive arch holds: no discharge")
+    for mu in ("0", "10", "1e4", "1e5"):
+        add(f"discharge viscosity={mu}", "discharge", f"material.viscosity={mu}",
+            group="viscosity")
+    for mu_w in ("0", "0.1", "0.8", "1.5"):
+        add(f"discharge mu_w={mu_w}", "discharge", f"boundaries.bin_wall.mu_w={mu_w}",
+            f"boundaries.hopper_wall.mu_w={mu_w}", group="wall friction")
+    for angle in ("10", "45", "70"):
+        add(f"discharge half_angle={angle}", "discharge", f"geometry.half_angle={angle}",
+            group="geometry")
+    for width in ("0.05", "0.6"):
+        add(f"discharge outlet={width}", "discharge", f"geometry.outlet_width={width}",
+            group="geometry")
+    for h in ("0.1", "0.0125"):
+        add(f"fill mesh_size={h}", "fill", f"geometry.mesh_size={h}", group="mesh")
+    add("discharge mesh_size=0.1", "discharge", "geometry.mesh_size=0.1", group="mesh")
+    add("discharge dt=1e-4", "discharge", "time.dt=1e-4", "time.t_end=0.01",
+        "output.times=[0.005]", group="time step")
+    add("discharge dt=0.05 (CFL 1)", "discharge", "time.dt=0.05", "time.max_cfl=1",
+        group="time step")
+    add("discharge rho x100", "discharge", "material.rho=1.6e5", group="loads")
+    add("discharge gravity x10", "discharge", "loading.gravity=98.1", group="loads")
+    add("discharge P1", "discharge", "solver.degree=1", group="degree")
+    return out
+
+
+CASES = _cases()
+QUICK = [c for c in CASES if c.name in ("fill E=5e5", "fill nu=0.499", "discharge c=1e5 (an arch)",
+                                        "discharge viscosity=0", "discharge mu_w=1.5",
+                                        "discharge mesh_size=0.1")]
+
+
+@dataclass
+class Result:
+    case: Case
+    outcome: str
+    status: int | None
+    seconds: float
+    message: str = ""
+    steps: int = 0
+    retries: int = 0
+    iterations_per_step: float = math.nan
+    checks: dict = field(default_factory=dict)
+
+
+def _limit_memory():  # in the child, before exec
+    resource.setrlimit(resource.RLIMIT_AS, (MEMORY_LIMIT, MEMORY_LIMIT))
+
+
+def _environment() -> dict:
+    env = dict(os.environ)
+    for key in [k for k in env if k.startswith(("OMPI_COMM_WORLD", "PMIX_", "PMI_"))]:
+        env.pop(key)  # each case is its own MPI job
+    env.setdefault("OMP_NUM_THREADS", "1")
+    env.setdefault("OPENBLAS_NUM_THREADS", "1")
+    return env
+
+
+def run_case(case: Case, directory: Path, time_limit: float = TIME_LIMIT) -> Result:
+    out = directory / "runs" / case.name.replace(" ", "_").replace("=", "-").replace(
+        "(", "").replace(")", "").replace(",", "")
+    start = time.perf_counter()
+    try:
+        done = subprocess.run(case.command(out), capture_output=True, text=True,
+                              timeout=time_limit, cwd=ROOT, env=_environment(),
+                              preexec_fn=_limit_memory)
+    except subprocess.TimeoutExpired:
+        return Result(case, "hung", None, time.perf_counter() - start,
+                      f"over the {time_limit:g} s limit")
+    seconds = time.perf_counter() - start
+    err = done.stderr.strip().splitlines()
+    errors = [line for line in err if line.startswith("error: ")]
+    if "MemoryError" in done.stderr or "std::bad_alloc" in done.stderr:
+        return Result(case, "out of memory", done.returncode, seconds, err[-1] if err else "")
+    if "Traceback" in done.stderr or done.returncode not in (0, 1, 2):
+        tail = err[-1] if err else f"exit {done.returncode}"
+        return Result(case, "crashed", done.returncode, seconds, tail[:300])
+    if done.returncode == 2:
+        return Result(case, "refused", 2, seconds, errors[-1][7:] if errors else "")
+    if done.returncode == 1:
+        result = Result(case, "stopped", 1, seconds, errors[-1][7:300] if errors else "")
+        result.checks = {"kept": float((out.parent / (out.name + ".failed")).is_dir())}
+        return result
+    result = Result(case, "completed", 0, seconds)
+    _read_outputs(result, out)
+    return result
+
+
+def _numbers(path: Path) -> list[dict]:
+    with open(path, newline="") as handle:
+        rows = list(csv.DictReader(handle))
+    out = []
+    for row in rows:
+        parsed = {}
+        for key, value in row.items():
+            try:
+                parsed[key] = float(value)
+            except (TypeError, ValueError):
+                parsed[key] = value
+        out.append(parsed)
+    return out
+
+
+def _read_outputs(result: Result, out: Path) -> None:
+    """Finite numbers, then the physical checks (see the module docstring)."""
+    summary = json.loads((out / "summary.json").read_text())
+    walls = _numbers(out / "wall_pressure.csv")
+    history = [h for h in _numbers(out / "history.csv") if h["converged"] == 1]
+    result.steps, result.retries = int(summary["steps"]), int(summary["retries"])
+    result.iterations_per_step = float(summary["mean_iterations_per_step"])
+    values = [v for row in walls + history for v in row.values() if isinstance(v, float)]
+    if not all(math.isfinite(v) for v in values):
+        result.outcome, result.message = "non-finite", "a NaN or inf in the output"
+        return
+    scene = _scene(out)
+    rho, g = scene["material"]["rho"], scene["loading"]["gravity"]
+    top = max(r["y"] for r in walls)
+    bound = [r["p_n_facet"] / (rho * g * (top - r["y"])) for r in walls if top - r["y"] > 0.1]
+    checks = {"pressure_bound": max(bound) if bound else math.nan}
+    if history and "kinetic_energy" in history[0]:
+        height = top - min(r["y"] for r in walls)
+        checks["kinetic"] = max(h["kinetic_energy"] for h in history) / max(
+            summary["weight"] * height, 1e-300)
+    rates = [h["discharge_rate"] for h in history if "discharge_rate" in h]
+    if rates and not scene["loading"]["quasi_static"]:
+        peak = max(abs(r) for r in rates) or 1.0
+        checks["rate_sign"] = float(min(rates) >= -1e-6 * peak)
+        checks["final_rate"] = rates[-1]
+    if scene["loading"]["quasi_static"]:
+        checks["equilibrium"] = summary["equilibrium_error"]
+    result.checks = checks
+
+
+def _scene(out: Path) -> dict:
+    import tomllib
+    return tomllib.loads((out / "scene.toml").read_text())
+
+
+PASS = {"pressure_bound": lambda v: v <= 1.0, "kinetic": lambda v: v <= 1.0,
+        "rate_sign": lambda v: v == 1.0, "equilibrium": lambda v: v < 1e-6}
+
+
+def failed_checks(result: Result) -> list[str]:
+    return [k for k, test in PASS.items() if k in result.checks
+            and math.isfinite(result.checks[k]) and not test(result.checks[k])]
+
+
+def run_atlas(cases, directory: Path, jobs: int = 1, log=print) -> list[Result]:
+    directory = Path(directory)
+    (directory / "runs").mkdir(parents=True, exist_ok=True)
+    results = [None] * len(cases)
+
+    def one(i):
+        results[i] = run_case(cases[i], directory)
+        r = results[i]
+        log(f"stability: {cases[i].name}: {r.outcome} in {r.seconds:.1f} s"
+            + (f" ({r.message})" if r.message else ""), flush=True)
+
+    with ThreadPoolExecutor(max_workers=jobs) as pool:
+        list(pool.map(one, range(len(cases))))
+    write_outputs(results, directory)
+    return results
+
+
+def write_outputs(results: list[Result], directory: Path) -> None:
+    keys = sorted({k for r in results for k in r.checks})
+    columns = ["case", "group", "scene", "overrides", "outcome", "status", "seconds", "steps",
+               "retries", "iterations_per_step", *keys, "failed_checks", "message"]
+    with open(directory / "atlas.csv", "w", newline="") as handle:
+        writer = csv.DictWriter(handle, columns)
+        writer.writeheader()
+        for r in results:
+            writer.writerow({"case": r.case.name, "group": r.case.group, "scene": r.case.scene,
+                             "overrides": " ".join(r.case.overrides), "outcome": r.outcome,
+                             "status": r.status, "seconds": f"{r.seconds:.2f}",
+                             "steps": r.steps, "retries": r.retries,
+                             "iterations_per_step": f"{r.iterations_per_step:.3g}",
+                             **{k: f"{r.checks[k]:.4g}" for k in keys if k in r.checks},
+                             "failed_checks": " ".join(failed_checks(r)),
+                             "message": r.message})
+    (directory / "atlas.md").write_text(report(results))
+    plot(results, directory / "atlas.png")
+
+
+def report(results: list[Result]) -> str:
+    counts = {}
+    for r in results:
+        counts[r.outcome] = counts.get(r.outcome, 0) + 1
+    lines = ["# Stability atlas", "",
+             f"{len(results)} cases, {sum(r.seconds for r in results):.0f} s of runs: "
+             + ", ".join(f"{n} {k}" for k, n in sorted(counts.items())) + ".", "",
+             "Definitions: `hopper_fenicsx/studies/stability.py`. A discharge case runs the "
+             "gate opening (t <= 0.1 s) after its own fill; every case has the default "
+             "solver settings.", "",
+             "| case | outcome | s | steps (retries) | it/step | p / rho g z | KE / (W H) "
+             "| checks failed | message |", "|---|---|---|---|---|---|---|---|---|"]
+    for r in results:
+        c = r.checks
+
+        def fmt(key):
+            return f"{c[key]:.3g}" if key in c and math.isfinite(c[key]) else ""
+        lines.append(f"| {r.case.name} | {r.outcome} | {r.seconds:.1f} | {r.steps} "
+                     f"({r.retries}) | {r.iterations_per_step:.3g} | {fmt('pressure_bound')} | "
+                     f"{fmt('kinetic')} | {' '.join(failed_checks(r))} | "
+                     f"{r.message or r.case.expect} |")
+    return "\n".join(lines) + "\n"
+
+
+COLOURS = {"completed": "#2b8a3e", "stopped": "#e8a317", "refused": "#888888",
+           "non-finite": "#c92a2a", "crashed": "#c92a2a", "hung": "#862e9c",
+           "out of memory": "#862e9c"}
+
+
+def plot(results: list[Result], path: Path) -> None:
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, ax = plt.subplots(figsize=(8, 0.28 * len(results) + 1.2))
+    names = [r.case.name for r in results][::-1]
+    seconds = [max(r.seconds, 0.1) for r in results][::-1]
+    colours = [COLOURS.get(r.outcome, "k") for r in results][::-1]
+    hatches = ["//" if failed_checks(r) else "" for r in results][::-1]
+    bars = ax.barh(range(len(results)), seconds, color=colours)
+    for bar, hatch in zip(bars, hatches):
+        bar.set_hatch(hatch)
+    ax.set_yticks(range(len(results)), names, fontsize=7)
+    ax.set_xscale("log")
+    ax.set_xlabel("run time (s, one core)")
+    handles = [plt.Rectangle((0, 0), 1, 1, color=c) for c in COLOURS.values()]
+    ax.legend(handles, list(COLOURS), fontsize=7, loc="lower right")
+    ax.set_title("Stability atlas: outcome (colour), a physical check failed (hatched)",
+                 fontsize=9)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main(argv: list[str]) -> int:
+    parser = argparse.ArgumentParser(prog="run.py study stability",
+                                     description=__doc__.splitlines()[0])
+    parser.add_argument("-o", "--output", required=True)
+    parser.add_argument("--quick", action="store_true", help="the suite's small set")
+    parser.add_argument("--jobs", type=int, default=1, help="cases at once (one core each)")
+    parser.add_argument("--only", default="", help="comma-separated case names")
+    args = parser.parse_args(argv)
+    cases = QUICK if args.quick else CASES
+    if args.only:
+        wanted = [n.strip() for n in args.only.split(",")]
+        unknown = [n for n in wanted if n not in {c.name for c in CASES}]
+        if unknown:
+            print(f"error: --only: no case named {unknown[0]!r}", file=sys.stderr)
+            return 2
+        cases = [c for c in CASES if c.name in wanted]
+    output = Path(args.output)
+    if output.exists() and (not output.is_dir() or any(output.iterdir())):
+        print(f"error: -o: {output} exists and is not an empty folder; a study writes into "
+              "a new or empty folder", file=sys.stderr)
+        return 2
+    run_atlas(cases, output, jobs=max(1, args.jobs))
+    return 0

@@ -1,0 +1,58 @@
+"""A run of a studied scene states the study's errors for its mesh and step; a run of any
+other scene (another material, wall, geometry) states none."""
+import json
+
+import pytest
+
+from hopper_fenicsx import load_scene
+from hopper_fenicsx.known_errors import KNOWN, build, fingerprint, lookup
+
+
+def rows():
+    base = {"completed": 1, "reference": 0, "degree": 2, "rtol": 1e-8}
+    return [
+        {**base, "family": "h", "mesh_size": 0.05, "dt": 0.002, "segment_normal": 0.13,
+         "profile": 0.046},
+        {**base, "family": "h", "mesh_size": 0.0175, "dt": 0.002, "reference": 1,
+         "segment_normal": 0.0, "profile": 0.0},  # against itself: unknown
+        {**base, "family": "dt", "mesh_size": 0.05, "dt": 0.002, "segment_normal": 0.068,
+         "profile": 0.026},
+        {**base, "family": "dt", "mesh_size": 0.05, "dt": 0.01, "completed": 0,
+         "segment_normal": float("nan"), "profile": float("nan")},
+    ]
+
+
+@pytest.fixture
+def stored(tmp_path):
+    known = build(load_scene("discharge"), rows(), "a test study", lambda r, m: r[m])
+    (tmp_path / "discharge.json").write_text(json.dumps(known))
+    return tmp_path
+
+
+def test_the_knobs_and_the_output_do_not_change_the_scene():
+    same = ["geometry.mesh_size=0.025", "solver.degree=1", "time.dt=0.001", "time.t_end=0.3",
+            "output.times=[0.1]", "solver.jacobian=frozen", "time.error_estimate=true"]
+    assert fingerprint(load_scene("discharge", same)) == fingerprint(load_scene("discharge"))
+    for other in ("material.E=6e7", "boundaries.bin_wall.mu_w=0.3", "geometry.half_angle=25",
+                  "solver.penalty=50"):
+        assert fingerprint(load_scene("discharge", [other])) != \
+            fingerprint(load_scene("discharge")), other
+
+
+def test_a_studied_run_states_the_studys_errors(stored):
+    found = lookup(load_scene("discharge"), stored)
+    assert found["spatial"]["segment_normal"] == 0.13 and found["spatial"]["at_dt"] == 0.002
+    assert found["temporal"]["profile"] == 0.026 and found["study"] == "a test study"
+    finest = lookup(load_scene("discharge", ["geometry.mesh_size=0.0175"]), stored)
+    assert finest["spatial"] is None and finest["temporal"] is not None
+    assert lookup(load_scene("discharge", ["geometry.mesh_size=0.03", "time.dt=0.01"]),
+                  stored) is None
+    assert lookup(load_scene("discharge", ["material.E=6e7"]), stored) is None
+    assert lookup(load_scene("fill"), stored) is None
+
+
+def test_the_shipped_study_is_of_the_shipped_discharge():
+    """The stored study's scene is today's built-in discharge: a change of its defaults must
+    come with a new study (or the runs would state another scene's errors)."""
+    found = lookup(load_scene("discharge"), KNOWN)
+    assert found is not None and found["spatial"] and found["temporal"]
