@@ -41,7 +41,7 @@ def residual_rows(history: list[dict]) -> list[dict]:
     for h in history:
         norms = h.get("norms", ())
         for k, norm in enumerate(norms):
-            contraction = norm / norms[k - 1] if k and norms[k - 1] else float("nan")
+            contraction = norm / norms[k - 1] if k and norms[k - 1] else None  # no NaN written
             rows.append({"step": h["step"], "time": h["time"], "dt": h["dt"],
                          "converged": h["converged"], "iteration": k, "norm": norm,
                          "contraction": contraction})

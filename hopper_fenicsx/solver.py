@@ -140,10 +140,11 @@ class StepResult:
     norms: tuple = ()  # the residual norm at every iteration, the start's first
 
     @property
-    def last_contraction(self) -> float:
-        """|F_k| / |F_k-1| of the step's last iteration (nan if it took none)."""
+    def last_contraction(self) -> float | None:
+        """|F_k| / |F_k-1| of the step's last iteration; None (an empty cell, never a NaN
+        in an output) if it took none."""
         if len(self.norms) < 2 or self.norms[-2] == 0:
-            return float("nan")
+            return None
         return self.norms[-1] / self.norms[-2]
 
     @property

@@ -89,5 +89,5 @@ def estimate(run: dict, companion: dict) -> dict:
             continue
         values = [compare_profiles(companion[T][w], walls[w]) for w in walls if w in companion[T]]
         per_time[f"{T:g}"] = {m: max(v[m] for v in values) for m in MEASURES}
-    overall = {m: max((v[m] for v in per_time.values()), default=float("nan")) for m in MEASURES}
+    overall = {m: max((v[m] for v in per_time.values()), default=None) for m in MEASURES}
     return {**overall, "at": per_time}

@@ -14,13 +14,20 @@ running out of memory is an outcome, not the end of the study). Outcomes:
 - `non-finite`: exit 0 but a NaN or inf in an output;
 - `crashed`: any other exit or a traceback; `hung`: over the time limit; `out of memory`.
 Then checks of the physics that could fail, on what a completed case wrote:
-- `pressure_bound`: the largest wall pressure over rho g (depth below the fill's top) at
-  that point of the wall, the hydrostatic bound (<= 1: no wall carries more than a fluid);
-- `kinetic`: the largest kinetic energy over the fill's potential energy rho g H (per
-  metre depth, the energy a total collapse could release) (<= 1);
-- `rate_sign`: the discharge rate finite and never negative (no flow back in through the
-  outlet), beyond 1e-6 of its largest;
-- `equilibrium`: summary.json's equilibrium error (quasi-static scenes; < 1e-6).
+- `pressure_bound`: on the vertical walls (the bin's), the largest normal pressure over
+  rho g (depth below the fill's top), without the 5% of the wall next to each end: there
+  the horizontal stress is at most the vertical one (K <= 1) and wall friction only lowers
+  that below rho g z, so <= 1. A converging hopper wall has no such bound: it carries the
+  weight above it (all of it on frictionless walls) in a passive state, up to 3.6 times
+  rho g z in the atlas, and the facet at the transition's corner up to 5 times;
+- `kinetic`: the largest kinetic energy over W H (the fill's weight times the silo's
+  height: more than a total collapse could release) (<= 1);
+- `rate_sign`: the discharge rate never negative beyond 1e-3 of rho B sqrt(g B) (B the
+  outlet width: Beverloo's scale; an arch that holds rings elastically about zero);
+  `final_rate` the last one on that scale;
+- `equilibrium`: summary.json's equilibrium error (quasi-static scenes; < 1e-5: the step
+  viscosity's share of a rigid boundary's reaction, about 4e-6 of the weight at phi = 10,
+  is left out of the reactions, which are evaluated at the committed state).
 
 Outputs: `atlas.csv` (a row a case), `atlas.md`, `atlas.png` (the cases against outcome and
 run time), each case's output under `runs/`.
@@ -40,11 +47,14 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 ROOT = Path(__file__).resolve().parents[2]
 TIME_LIMIT = 600.0  # s per case
 MEMORY_LIMIT = 4 * 2 ** 30  # bytes of address space per case
 
 SHORT = ("time.t_end=0.1", "output.times=[0.05]")  # a discharge case: the gate opening
+CORNER = 0.05  # share of a wall next to each end left out of the pressure bound
 QUIET = ("output.xdmf=false", "output.figures=false")
 
 
@@ -201,17 +211,27 @@ def _read_outputs(result: Result, out: Path) -> None:
     scene = _scene(out)
     rho, g = scene["material"]["rho"], scene["loading"]["gravity"]
     top = max(r["y"] for r in walls)
-    bound = [r["p_n_facet"] / (rho * g * (top - r["y"])) for r in walls if top - r["y"] > 0.1]
+    names = {r["wall"] for r in walls}
+    length = {w: max(r["s"] for r in walls if r["wall"] == w) for w in names}
+    spread = {w: float(np.ptp([abs(r["x"]) for r in walls if r["wall"] == w])) for w in names}
+    vertical = {w for w in names if spread[w] <= 1e-9 * max(length[w], 1e-300)}
+    bound = [r["p_n_facet"] / (rho * g * (top - r["y"])) for r in walls
+             if r["wall"] in vertical and top - r["y"] > 0.1
+             and CORNER * length[r["wall"]] <= r["s"] <= (1 - CORNER) * length[r["wall"]]]
     checks = {"pressure_bound": max(bound) if bound else math.nan}
-    if history and "kinetic_energy" in history[0]:
+    energies = [h["kinetic_energy"] for h in history
+                if isinstance(h.get("kinetic_energy"), float)]
+    if energies:
         height = top - min(r["y"] for r in walls)
-        checks["kinetic"] = max(h["kinetic_energy"] for h in history) / max(
-            summary["weight"] * height, 1e-300)
-    rates = [h["discharge_rate"] for h in history if "discharge_rate" in h]
+        checks["kinetic"] = max(energies) / max(summary["weight"] * height, 1e-300)
+    rates = [h["discharge_rate"] for h in history
+             if isinstance(h.get("discharge_rate"), float)]
     if rates and not scene["loading"]["quasi_static"]:
-        peak = max(abs(r) for r in rates) or 1.0
-        checks["rate_sign"] = float(min(rates) >= -1e-6 * peak)
-        checks["final_rate"] = rates[-1]
+        geometry = scene["geometry"]
+        width = geometry.get("outlet_width", 0.2)
+        scale = rho * width * math.sqrt(g * width)  # Beverloo's rate without its constant
+        checks["rate_sign"] = float(min(rates) >= -1e-3 * scale)
+        checks["final_rate"] = rates[-1] / scale
     if scene["loading"]["quasi_static"]:
         checks["equilibrium"] = summary["equilibrium_error"]
     result.checks = checks
@@ -223,7 +243,7 @@ def _scene(out: Path) -> dict:
 
 
 PASS = {"pressure_bound": lambda v: v <= 1.0, "kinetic": lambda v: v <= 1.0,
-        "rate_sign": lambda v: v == 1.0, "equilibrium": lambda v: v < 1e-6}
+        "rate_sign": lambda v: v == 1.0, "equilibrium": lambda v: v < 1e-5}
 
 
 def failed_checks(result: Result) -> list[str]:

@@ -1,0 +1,50 @@
+"""Cases of the stability atlas (hopper_fenicsx/studies/stability.py), each with the
+default settings in a process of its own: it completes, writes only finite numbers and
+passes the atlas's physical checks (the bin wall under rho g z, the kinetic energy under
+W H, no backflow through the outlet, the fill in equilibrium); some with their own
+physics. Measured on one core: 2-20 s each."""
+import pytest
+
+from hopper_fenicsx.studies import stability
+
+CASES = {c.name: c for c in stability.CASES}
+FAST = ["fill E=5e5", "fill E=5e10", "fill nu=0.499", "fill nu=0.49 P1",
+        "fill phi=0 (Tresca, c=1e4)", "fill phi=45", "fill psi=phi",
+        "discharge c=1e5 (an arch)", "discharge viscosity=0", "discharge mu_w=0",
+        "discharge outlet=0.05", "discharge mesh_size=0.1", "discharge P1",
+        "discharge dt=0.05 (CFL 1)"]
+
+
+@pytest.fixture(scope="module")
+def results(tmp_path_factory, comm):
+    if comm.size > 1:
+        pytest.skip("runs its own processes")
+    directory = tmp_path_factory.mktemp("atlas")
+    return {name: stability.run_case(CASES[name], directory) for name in FAST}
+
+
+@pytest.mark.parametrize("name", FAST)
+def test_atlas_case_completes_and_passes_its_checks(results, name):
+    result = results[name]
+    assert result.outcome == "completed", (result.outcome, result.message)
+    assert stability.failed_checks(result) == [], result.checks
+    assert result.checks["pressure_bound"] <= 1.0  # measured: 0.36-0.95
+    if CASES[name].scene == "discharge":
+        assert result.checks["kinetic"] < 1e-2  # measured: 4e-9 to 1e-3 of W H
+
+
+def test_the_cohesive_arch_holds(results):
+    """c = 1e5 Pa spans the 0.2 m outlet (a Mohr-Coulomb arch needs about rho g B / 2 =
+    1.6e3 Pa): the gate opens and nothing flows out."""
+    arch, free = results["discharge c=1e5 (an arch)"], results["discharge mesh_size=0.1"]
+    assert abs(arch.checks["final_rate"]) < 1e-6  # on Beverloo's scale; measured 3e-9
+    assert free.checks["final_rate"] > 1e-2  # the cohesionless fill flows (0.06)
+
+
+def test_inviscid_flow_opens_fast_and_stays_below_beverloos_scale(results):
+    """Viscosity 0 (rate-independent flow, kept solvable by the dynamic step viscosity,
+    1e-2 E dt on the step's change of velocity, not on the flow): 0.1 s after the gate
+    opens the rate is 0.68 of rho B sqrt(g B) (the atlas: 0.04-0.09 with the paper's
+    1e3 Pa s, which damps the opening), and it stays below that scale."""
+    inviscid = results["discharge viscosity=0"]
+    assert 0.3 < inviscid.checks["final_rate"] < 1.0
