@@ -26,7 +26,7 @@ from .problem import Problem, check_mesh_names, prepare_mesh_file
 from .scene import Scene, builtin_scenes, load_scene
 from .progress import Progress
 from . import checkpoint, known_errors, time_error
-from .solver import Interrupted, check_petsc_options, simulate
+from .solver import Interrupted, check_petsc_options, line_search_for, simulate
 
 
 @dataclass
@@ -403,7 +403,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         "equilibrium_error": abs(total - weight) / weight if weight > 0 else 0.0,
         "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
         "velocity_degree": scene.solver.degree,
-        "line_search": scene.solver.line_search,
+        "line_search": line_search_for(problem),
         # Of the converged steps that iterated: the share whose last iteration contracted
         # the residual by 100 or more (Newton's quadratic end game).
         "fast_final_contraction_fraction": _fast_fraction(converged),

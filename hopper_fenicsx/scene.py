@@ -280,7 +280,7 @@ class TimeSpec:
 
 
 JACOBIAN_MODES = ("frozen", "newton", "refresh")
-LINE_SEARCHES = ("basic", "bt", "l2", "cp")
+LINE_SEARCHES = ("auto", "basic", "bt", "l2", "cp")
 TANGENTS = ("consistent", "elastic")  # the Jacobian's stress block
 LINEAR_SOLVERS = ("direct", "krylov")
 
@@ -300,10 +300,12 @@ class SolverSpec:
     # preconditioned by that LU. With jacobian = "newton" the solve is direct either way.
     linear: str = "direct"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
-    # PETSc SNES line search: basic (none), bt, l2, cp. Backtracking on the residual norm is
-    # what the nonsmooth return maps need (a full Newton step from the stress-free state
-    # overshoots the yield and friction switches).
-    line_search: str = "bt"
+    # PETSc SNES line search: basic (none), bt, l2, cp, or "auto": bt, except cp on the
+    # dynamic steps that carry the dynamic step viscosity (solver.line_search_for says
+    # what was measured). Backtracking on the residual norm is what the nonsmooth return
+    # maps need (a full Newton step from the stress-free state overshoots the yield and
+    # friction switches).
+    line_search: str = "auto"
     refresh_ratio: float = 0.5
     max_iterations: int = 200
     rtol: float = 1e-8  # on the residual norm, relative to the step's first residual

@@ -42,11 +42,30 @@ def parse_petsc_options(text: str) -> dict:
     return options
 
 
-def _options(spec, force_scale: float = 1.0) -> dict:
+def line_search_for(problem) -> str:
+    """`solver.line_search`, with "auto" resolved: the critical-point search ("cp") for the
+    dynamic steps that carry the dynamic step viscosity (steps longer than the paper's),
+    backtracking ("bt") everywhere else. Measured on the gate opening (t <= 0.04 s) at
+    dt = 0.005, 0.01, 0.02: bt took 11.6, 14.0, 20.5 iterations a step on Debian 12 and
+    25.5 at dt = 0.02 on Debian 13 (its first step 35); cp took 6.9, 8.0, 10.0 (Debian
+    12) and 6.8, 8.3, 10.5 (Debian 13); l2 10.8 and 14 at 0.01 and 0.02. At the paper's
+    dt there is no such term and bt stays: the default discharge's measurements and the
+    fills' were made with it."""
+    chosen = problem.scene.solver.line_search
+    if chosen != "auto":
+        return chosen
+    dynamic = not problem.scene.loading.quasi_static
+    return "cp" if dynamic and "step_viscosity" in problem.terms else "bt"
+
+
+def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> dict:
     """The SNES/KSP/PC options of a step solver: the spec's defaults, then `solver.petsc`
-    (SceneError naming solver.petsc if it does not parse)."""
+    (SceneError naming solver.petsc if it does not parse). `line_search`: the resolved
+    type (line_search_for); by default the spec's, "auto" taken as "bt"."""
+    if line_search is None:
+        line_search = "bt" if spec.line_search == "auto" else spec.line_search
     defaults = {
-        "snes_type": "newtonls", "snes_linesearch_type": spec.line_search,
+        "snes_type": "newtonls", "snes_linesearch_type": line_search,
         "snes_max_it": spec.max_iterations, "snes_rtol": spec.rtol,
         "snes_atol": spec.atol * force_scale, "snes_stol": 0.0,
         "snes_divergence_tolerance": spec.divergence_factor,
@@ -237,7 +256,8 @@ class StepSolver:
         # SNES asks for a Jacobian every iteration; `_jacobian` decides whether to assemble
         # one. A matrix left untouched keeps its PETSc state, so the LU factors are reused.
         self.krylov = spec.linear == "krylov" and spec.jacobian != "newton"
-        self.options = _PrefixedOptions(_options(spec, force_scale))
+        self.line_search = line_search_for(problem)
+        self.options = _PrefixedOptions(_options(spec, force_scale, self.line_search))
         prefix = self.options.prefix
 
         self.A = dolfinx.fem.petsc.create_matrix(problem.jacobian_form)

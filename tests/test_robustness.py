@@ -151,7 +151,9 @@ def test_surcharge_applied_at_once_or_ramped(shared_dir, comm, pressure):
 # 197 s on one core. With the dynamic step viscosity (the viscosity topped up to
 # 1e-2 E dt) this code took 11.6, 14.0 and 20.5 iterations a step and no retry (without
 # it 13.5 and 1 retry, 51 and none, 51 and 1: the rate-independent step is close to
-# ill-posed there), so this asserts fewer of both, and the physics of the opening.
+# ill-posed there), but 25.5 at dt = 0.02 on Debian 13; with the critical-point line
+# search that "auto" picks for such steps, 6.9, 8.0 and 10.0 (6.8, 8.3, 10.5 on Debian
+# 13). So this asserts fewer of both, and the physics of the opening.
 @pytest.mark.parametrize("dt, before", [(0.005, 21.3), (0.01, 25.4), (0.02, 25.4)])
 def test_discharge_with_larger_steps(shared_dir, comm, dt, before):
     scene, result = run(shared_dir, comm, "discharge",

@@ -182,26 +182,12 @@ def run_case(case: Case, directory: Path, time_limit: float = TIME_LIMIT) -> Res
     return result
 
 
-def _numbers(path: Path) -> list[dict]:
-    with open(path, newline="") as handle:
-        rows = list(csv.DictReader(handle))
-    out = []
-    for row in rows:
-        parsed = {}
-        for key, value in row.items():
-            try:
-                parsed[key] = float(value)
-            except (TypeError, ValueError):
-                parsed[key] = value
-        out.append(parsed)
-    return out
-
-
 def _read_outputs(result: Result, out: Path) -> None:
     """Finite numbers, then the physical checks (see the module docstring)."""
+    from ..io import read_csv
     summary = json.loads((out / "summary.json").read_text())
-    walls = _numbers(out / "wall_pressure.csv")
-    history = [h for h in _numbers(out / "history.csv") if h["converged"] == 1]
+    walls = read_csv(out / "wall_pressure.csv")
+    history = [h for h in read_csv(out / "history.csv") if h["converged"] == 1]
     result.steps, result.retries = int(summary["steps"]), int(summary["retries"])
     result.iterations_per_step = float(summary["mean_iterations_per_step"])
     values = [v for row in walls + history for v in row.values() if isinstance(v, float)]
