@@ -51,7 +51,11 @@ def command(ranks: int, rest: list[str], script: str) -> list[str]:
     if mpirun is None:
         raise FileNotFoundError("-n: mpirun is not on PATH (Debian: openmpi-bin)")
     extra = ["--oversubscribe"] if ranks > (os.cpu_count() or 1) else []
-    return [mpirun, "-n", str(ranks), *extra, sys.executable, script, *rest]
+    # The ranks share this machine, so shared memory carries their messages. Without TCP:
+    # in a fresh Debian 13 VM, OpenMPI 5's TCP transport warned at start-up that it found
+    # no pairing between the VM's interfaces, three lines above the run's own.
+    transport = ["--mca", "btl", "^tcp"]
+    return [mpirun, "-n", str(ranks), *transport, *extra, sys.executable, script, *rest]
 
 
 def _is_rule(line: str) -> bool:

@@ -137,13 +137,15 @@ def test_inflow_equals_outflow_once_settled(discharged):
 def test_absurd_step_fails_cleanly(tmp_path, run_cli, comm):
     """Steps of 1 s with 5 iterations cannot converge: the run halves dt down to its floor,
     records every attempt, exits 1 naming the step and where its residual sits, and keeps
-    the output so far."""
+    the output so far. Without the dynamic step viscosity: with it (5e5 Pa s at dt = 1 s)
+    and the critical-point search such a step converges in 5 iterations on Debian 13."""
     if comm.size > 1:
         pytest.skip("runs its own processes")
     out = tmp_path / "absurd"
     status, stdout, stderr = run_cli(
         "discharge", "-o", out, "--set=time.dt=1.0", "--set=time.t_end=2.0", "--set=time.dt_min=0.25",
-        "--set=solver.max_iterations=5", "--set=output.times=[]")
+        "--set=solver.max_iterations=5", "--set=output.times=[]",
+        "--set=solver.dynamic_step_viscosity=0")
     assert status == 1
     message = stderr.strip().splitlines()[-1]
     assert message.startswith("error: step 1 (t = ") and "dt reached its floor" in message
