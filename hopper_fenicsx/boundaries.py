@@ -27,7 +27,7 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
-from . import scene as scene_mod
+from . import pruning, scene as scene_mod
 from .expressions import constant_or_parse
 from .forms import FormContext
 
@@ -111,15 +111,14 @@ class TractionBoundary(Boundary):
     """t = -p n + vector; the pressure and each component a number or an expression in
     t, x, y, so that a load can be ramped (t is the end of the current step)."""
 
-    def __init__(self, name, spec, ctx):
+    def __init__(self, name, spec, ctx, keep: bool = True):
+        """`keep`: build the term although the traction is zero (prune=False)."""
         super().__init__(name, spec, ctx)
+        self.keep = keep
         where = f"boundaries.{name}"
         self._pressure = constant_or_parse(spec.pressure, ("t", "x", "y"), f"{where}.pressure")
         self._vector = [constant_or_parse(c, ("t", "x", "y"), f"{where}.vector")
                         for c in spec.vector]
-
-    def _free(self) -> bool:
-        return all(e.is_constant and e.value() == 0.0 for e in [self._pressure, *self._vector])
 
     def traction(self):
         X = ufl.SpatialCoordinate(self.ctx.mesh)
@@ -128,10 +127,13 @@ class TractionBoundary(Boundary):
         return vector - self._pressure.ufl(**symbols) * self.ctx.normal
 
     def terms(self):
-        if self._free():
-            return {}  # traction-free: nothing to assemble
+        if not self.keep:
+            return {}  # traction-free: nothing to assemble (pruning.traction_is_free)
+        traction = self.traction()
+        if pruning.traction_is_free(self.spec):  # kept at zero: a weight UFL cannot fold
+            traction = self.ctx.constant(0.0) * self.ctx.normal
         return {f"traction:{self.name}":
-                -ufl.dot(self.traction(), self.ctx.w) * self.ctx.ds(self.name)}
+                -ufl.dot(traction, self.ctx.w) * self.ctx.ds(self.name)}
 
 
 class SlipWall(Boundary):
@@ -253,6 +255,9 @@ class FrictionWall(SlipWall):
     def __init__(self, name, spec, ctx, penalty: float):
         super().__init__(name, spec, ctx, penalty)
         self.mu_w = spec.mu_w
+        # A wall without friction is a SlipWall (pruning.py); one kept with mu_w = 0
+        # (prune=False) has its coefficient as a Constant, which UFL cannot fold away.
+        self._mu_w_form = spec.mu_w if spec.mu_w > 0 else ctx.constant(0.0)
         self.friction_history = dolfinx.fem.Function(ctx.V)  # committed t_t at the wall nodes
         self.tie_direction = dolfinx.fem.Function(ctx.V)  # the slip branch taken at ties
         self._ties = None
@@ -271,7 +276,7 @@ class FrictionWall(SlipWall):
         p_n = self.normal_pressure()
         # Written with ge() rather than max_value so that an unloaded wall (p_n = 0, as at the
         # start of filling) still linearises the friction's growth with the pressure.
-        limit = self.mu_w * ufl.conditional(ufl.ge(p_n, 0.0), p_n, 0.0)
+        limit = self._mu_w_form * ufl.conditional(ufl.ge(p_n, 0.0), p_n, 0.0)
         squared = ufl.dot(trial, trial)
         # The floor keeps the slip branch's derivative finite where the trial vanishes.
         magnitude = ufl.sqrt(squared + TIE_FLOOR * ctx.E ** 2)
@@ -293,7 +298,11 @@ class FrictionWall(SlipWall):
         return (np.einsum("ij,ij->i", trial, trial) <= floor) & (limit ** 2 <= floor)
 
     def tie_counts(self) -> tuple[int, int]:
-        """(wall nodes at a tie at the current iterate, wall nodes), over all ranks."""
+        """(wall nodes at a tie at the current iterate, wall nodes), over all ranks. A wall
+        kept with mu_w = 0 (prune=False) counts as none, as the SlipWall it is pruned to, so
+        that both take the same path (the solver's start from rest)."""
+        if self.mu_w == 0:
+            return 0, 0
         comm = self.ctx.mesh.comm
         return comm.allreduce(int(self._tie_mask().sum())), comm.allreduce(len(self.nodes))
 
@@ -319,9 +328,8 @@ class FrictionWall(SlipWall):
 
     def terms(self):
         terms = super().terms()
-        if self.mu_w > 0:
-            terms[f"wall_friction:{self.name}"] = (
-                -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name))
+        terms[f"wall_friction:{self.name}"] = (
+            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name))
         return terms
 
     def _nodal_trial(self):
@@ -377,15 +385,19 @@ class FrictionWall(SlipWall):
         return values
 
 
-def make_boundary(name: str, spec, ctx: FormContext, penalty: float) -> Boundary:
+def make_boundary(name: str, spec, ctx: FormContext, penalty: float, plan) -> Boundary:
+    """The boundary of `spec`, with what `plan` (pruning.plan) keeps of it: a friction wall
+    without friction is a slip wall, a traction-free boundary assembles nothing."""
     if isinstance(spec, scene_mod.Rigid):
         return RigidBoundary(name, spec, ctx)
     if isinstance(spec, scene_mod.Velocity):
         return VelocityBoundary(name, spec, ctx)
     if isinstance(spec, scene_mod.Traction):
-        return TractionBoundary(name, spec, ctx)
-    if isinstance(spec, scene_mod.Friction):
+        return TractionBoundary(name, spec, ctx, keep=plan.keeps(f"traction:{name}"))
+    if isinstance(spec, scene_mod.Friction) and plan.keeps(f"friction:{name}"):
         return FrictionWall(name, spec, ctx, penalty)
+    if isinstance(spec, scene_mod.Friction):
+        return SlipWall(name, spec, ctx, penalty)
     if isinstance(spec, (scene_mod.Slip, scene_mod.Symmetry)):
         return SlipWall(name, spec, ctx, penalty)
     raise TypeError(f"no boundary kind for {spec!r}")

@@ -10,6 +10,7 @@ same sum, so a term that is absent from the dictionary is absent from both.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import dolfinx.fem
@@ -107,33 +108,40 @@ class FormContext:
         return dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(value))
 
 
-def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convection):
+def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convection,
+                  weight: float = 1.0):
     """s* = s^n - dt v^n.grad s^n + dt (w^n s^n - s^n w^n), explicit (the paper's r_n, tau).
 
     Both terms belong to the Eulerian description of a flowing (dynamic) scene, which passes
     its `convection` (the upwind step of `convection.py`); the Jaumann rotation uses the spin
-    of v^n. A quasi-static fill is a small-displacement problem: it passes None and keeps
-    s* = s^n, since rotating by the last step's spin would load a body that is at rest.
+    of v^n. A quasi-static fill is a small-displacement problem: it keeps s* = s^n, since
+    rotating by the last step's spin would load a body that is at rest; it does none of this
+    work (pruning.py), or with prune=False does it and weighs it by `weight` = 0.
     """
     from .material import jaumann_update
-    if convection is None:
-        return history
-    if convection.active:
-        history = convection.apply(history)
-    return jaumann_update(history, grad_v_n.reshape(-1, 2, 2), dt)
+    transported = convection.apply(history) if convection.active else history
+    transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
+    if weight == 1.0:
+        return transported
+    return history + weight * (transported - history)
 
 
 class _StressHistory:
     """What both materials share: the committed stress s^n at the quadrature points and the
     step's start state s* computed from it in `begin_step`."""
 
-    def __init__(self, ctx: FormContext, convection):
+    def __init__(self, ctx: FormContext, convection, transport_weight: float = 1.0):
+        """`convection`: the stress transport of a dynamic scene (None: no transport, and
+        no spin gradient compiled); `transport_weight`: 1, or 0 for a quasi-static scene
+        that keeps the transport's work without its effect (prune=False)."""
         self.ctx, self.convection = ctx, convection
+        self.transport_weight = transport_weight
         self.points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
         # One value per stress point (the layout of the stress history's points).
         self.scalar_space = compat.quadrature_space(ctx.mesh,
                                                     quadrature_degree(ctx.velocity_degree), 1)
-        self._spin_gradient = dolfinx.fem.Expression(ufl.grad(ctx.v_n), self.points)
+        self._spin_gradient = None if convection is None else dolfinx.fem.Expression(
+            ufl.grad(ctx.v_n), self.points)
         self.start = dolfinx.fem.Function(ctx.Q, name="stress_start")
 
     @staticmethod
@@ -153,9 +161,13 @@ class _StressHistory:
                 function.x.array[:] = theirs.x.array
 
     def begin_step(self):
+        history = self.values(self.ctx.stress_n)
+        if self.convection is None:
+            self.values(self.start)[:] = history
+            return
         grad_v = compat.quadrature_values(self._spin_gradient, self.ctx.Q)
-        self.values(self.start)[:] = start_of_step(self.values(self.ctx.stress_n), grad_v,
-                                                   float(self.ctx.dt.value), self.convection)
+        self.values(self.start)[:] = start_of_step(history, grad_v, float(self.ctx.dt.value),
+                                                   self.convection, self.transport_weight)
 
 
 class ElasticMaterial(_StressHistory):
@@ -163,8 +175,8 @@ class ElasticMaterial(_StressHistory):
 
     needs_return_map = False
 
-    def __init__(self, spec, ctx: FormContext, convection=None):
-        super().__init__(ctx, convection)
+    def __init__(self, spec, ctx: FormContext, convection=None, transport_weight=1.0):
+        super().__init__(ctx, convection, transport_weight)
         self.spec = spec
         self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
         self._commit_expression = dolfinx.fem.Expression(self.stress(ctx), self.points)
@@ -214,9 +226,9 @@ class MohrCoulombMaterial(_StressHistory):
     TANGENT_FLOOR = 1e-3
 
     def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None,
-                 apex_floor: bool = True):
+                 apex_floor: bool = True, transport_weight: float = 1.0):
         from . import material as point_maths
-        super().__init__(ctx, convection)
+        super().__init__(ctx, convection, transport_weight)
         self.spec, self.tangent_kind = spec, tangent
         self.floor = self.TANGENT_FLOOR if apex_floor else 0.0
         self.maths = point_maths
@@ -288,13 +300,18 @@ class MohrCoulombMaterial(_StressHistory):
 
 
 def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection=None,
-                 apex_floor: bool = True):
+                 apex_floor: bool = True, plan=None, transport_weight: float = 1.0):
     """`apex_floor`: whether the assembled Jacobian needs the apex floor (a scene without
-    mass, see MohrCoulombMaterial.TANGENT_FLOOR)."""
+    mass, see MohrCoulombMaterial.TANGENT_FLOOR). An elastic material whose `plan` keeps the
+    plasticity (prune=False) runs as Mohr-Coulomb with a cohesion no stress reaches."""
+    if spec.model == "elastic" and plan is not None and plan.keeps("plasticity"):
+        from .pruning import UNREACHABLE_COHESION
+        spec = dataclasses.replace(spec, model="mohr_coulomb", c=UNREACHABLE_COHESION)
     if spec.model == "elastic":
-        return ElasticMaterial(spec, ctx, convection)
+        return ElasticMaterial(spec, ctx, convection, transport_weight)
     if spec.model == "mohr_coulomb":
-        return MohrCoulombMaterial(spec, ctx, tangent, convection, apex_floor)
+        return MohrCoulombMaterial(spec, ctx, tangent, convection, apex_floor,
+                                   transport_weight)
     raise NotImplementedError(f"material model '{spec.model}' is not available")
 
 
@@ -304,34 +321,22 @@ def viscous_stress(v, mu):
     return 2 * mu * (d - ufl.tr(d) / 3 * ufl.Identity(2))
 
 
-def _non_associated(scene) -> bool:
-    """Non-associated Mohr-Coulomb (psi < phi), whose rate-independent step loses
-    ellipticity at first yield; associated flow (psi = phi) converged without a step
-    viscosity on every mesh and step tried."""
-    material = scene.material
-    return material.model == "mohr_coulomb" and material.psi < material.phi
+def _unless_needed(ctx: FormContext, plan, name: str, form):
+    """A term the plan keeps although the scene does not need it (prune=False) is compiled
+    and assembled with a zero weight: a Constant, which UFL cannot fold away."""
+    return form if plan.needed(name) else ctx.constant(0.0) * form
 
 
-def _needs_step_viscosity(scene) -> bool:
-    if not _non_associated(scene):
-        return False
-    solver = scene.solver
-    if scene.loading.quasi_static:
-        return solver.step_viscosity > 0
-    # Dynamic: only where the top-up is positive at the scene's step (retries only shorten
-    # it); the paper's discharge at its dt = 0.002 has mu = 1e-2 E dt and gets no term.
-    return (solver.dynamic_step_viscosity * scene.material.E * scene.time.dt
-            > scene.material.viscosity * (1 + 1e-9))
-
-
-def bulk_terms(ctx: FormContext, material, scene) -> dict:
-    """Cell terms of the residual, by name; a scene gets only the ones it needs."""
+def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
+    """Cell terms of the residual, by name: the ones `plan` (pruning.plan) keeps."""
     w, rho = ctx.w, scene.material.rho
+    quasi_static = scene.loading.quasi_static
     terms = {"stress": ufl.inner(as_tensor2(material.stress(ctx)), ufl.grad(w)) * ctx.dx}
-    if scene.material.viscosity > 0:
-        terms["viscous"] = ufl.inner(viscous_stress(ctx.v, scene.material.viscosity),
-                                     ufl.grad(w)) * ctx.dx
-    if scene.loading.quasi_static and _needs_step_viscosity(scene):
+    if plan.keeps("viscous"):
+        mu = scene.material.viscosity if plan.needed("viscous") else 1.0
+        terms["viscous"] = _unless_needed(ctx, plan, "viscous", ufl.inner(
+            viscous_stress(ctx.v, mu), ufl.grad(w)) * ctx.dx)
+    if plan.keeps("step_viscosity") and quasi_static:
         # A dashpot on the step's departure from its predicted velocity (v^n scaled by the
         # load's rate: v^n while a load ramps, 0 once it holds), viscosity
         # step_viscosity * E * dt. A
@@ -344,9 +349,11 @@ def bulk_terms(ctx: FormContext, material, scene) -> dict:
         # rest under a load that holds, in a steady quasi-static flow, and nearly so while
         # a load ramps at a constant rate; it never resists coming to rest.
         predicted = ctx.v_n if ctx.v_predicted is None else ctx.v_predicted
-        terms["step_viscosity"] = scene.solver.step_viscosity * ctx.E * ctx.dt * ufl.inner(
-            ufl.grad(ctx.v - predicted), ufl.grad(w)) * ctx.dx
-    if not scene.loading.quasi_static and _needs_step_viscosity(scene):
+        ratio = scene.solver.step_viscosity if plan.needed("step_viscosity") else 1.0
+        terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", ratio * ctx.E
+                                                 * ctx.dt * ufl.inner(
+            ufl.grad(ctx.v - predicted), ufl.grad(w)) * ctx.dx)
+    if plan.keeps("step_viscosity") and not quasi_static:
         # The dynamic steps' version: the material's viscosity topped up to
         # dynamic_step_viscosity * E * dt by a dashpot on the step's change of velocity.
         # The gate opening at dt = 0.01 and 0.02 (mu / (E dt) = 2e-3 and 1e-3) took 40-70
@@ -356,12 +363,14 @@ def bulk_terms(ctx: FormContext, material, scene) -> dict:
         # a steady flow and as dt falls to mu / (1e-2 E).
         top_up = ufl.max_value(
             scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - scene.material.viscosity, 0.0)
-        terms["step_viscosity"] = top_up * ufl.inner(
-            ufl.grad(ctx.v - ctx.v_n), ufl.grad(w)) * ctx.dx
-    if not scene.loading.quasi_static:
-        terms["inertia"] = rho * ctx.inverse_dt * ufl.dot(ctx.v - ctx.v_n, w) * ctx.dx
-        terms["momentum_convection"] = rho * ufl.dot(ufl.grad(ctx.v) * ctx.v, w) * ctx.dx
-    if scene.loading.gravity > 0:
+        terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", top_up * ufl.inner(
+            ufl.grad(ctx.v - ctx.v_n), ufl.grad(w)) * ctx.dx)
+    if plan.keeps("inertia"):
+        terms["inertia"] = _unless_needed(ctx, plan, "inertia", rho * ctx.inverse_dt * ufl.dot(
+            ctx.v - ctx.v_n, w) * ctx.dx)
+        terms["momentum_convection"] = _unless_needed(ctx, plan, "inertia", rho * ufl.dot(
+            ufl.grad(ctx.v) * ctx.v, w) * ctx.dx)
+    if plan.keeps("gravity"):
         terms["gravity"] = -rho * ufl.dot(ctx.gravity, w) * ctx.dx
     return terms
 

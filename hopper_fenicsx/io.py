@@ -226,7 +226,7 @@ class FieldWriter:
         # residual's "stress" and "viscous" terms; what the walls and supports carry.
         stresses = {"stress": problem.stress_n}
         viscosity = problem.scene.material.viscosity
-        if viscosity > 0:
+        if problem.plan.needed("viscous"):  # written only where it exists
             viscous = _deviator_vector(forms.viscous_stress(problem.v, viscosity))
             stresses = {"stress": problem.stress_n + viscous, "viscous_stress": viscous}
         tensor_space = compat.tensor_dg_space(mesh, 0, 4)
@@ -237,6 +237,14 @@ class FieldWriter:
             for prefix, expression in stresses.items()}
         self.material_fields = [forms.lumped_projection(f, cell_space, problem.ctx.dx, name)
                                 for name, f in problem.material.output_fields().items()]
+
+    @classmethod
+    def field_names(cls, problem) -> list[str]:
+        """The fields this writer writes for `problem`: only those that exist."""
+        names = ["velocity", *(f"stress_{c}" for c in cls.COMPONENTS), "mean_pressure"]
+        if problem.plan.needed("viscous"):
+            names += [f"viscous_stress_{c}" for c in cls.COMPONENTS]
+        return names + list(problem.material.output_fields())
 
     def write(self, t: float):
         self.velocity.interpolate(self.problem.v)
@@ -440,6 +448,33 @@ def _station_arc_length(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     k = np.arange(len(points))
     s_a, s_b = segments[nearest, 4], segments[nearest, 5]
     return s_a + tt[k, nearest] * (s_b - s_a)
+
+
+def output_files(problem) -> list[tuple[str, str]]:
+    """The files a run of `problem`'s scene writes, each with what it holds (for
+    run.py --explain): the output contract in one place."""
+    scene, output = problem.scene, problem.scene.output
+    walls = ", ".join(b.name for b in problem.walls) or "none"
+    files = []
+    if output.xdmf:
+        files.append(("fields.xdmf", ", ".join(FieldWriter.field_names(problem))))
+    files += [("wall_pressure.csv", f"walls {walls}: {', '.join(WALL_COLUMNS)}"),
+              ("reactions.csv", f"{', '.join(b.name for b in problem.boundaries)}: "
+               f"{', '.join(REACTION_COLUMNS)}"),
+              ("history.csv", ", ".join(HISTORY_COLUMNS) + (
+                  " (cfl, kinetic_energy empty: no inertia)" if scene.loading.quasi_static
+                  else ""))]
+    if output.residuals:
+        files.append(("residuals.csv", ", ".join(RESIDUAL_COLUMNS)))
+    files += [("summary.json", "counts, times, equilibrium error, terms, what was left out, "
+               "stated errors"), ("scene.toml", "the scene as run"),
+              ("checkpoint.h5", "the committed state, for --resume")]
+    if output.figures:
+        figures = ["wall_pressure.png"]
+        if not scene.loading.quasi_static:
+            figures += ["fig3_bin_wall.png", "fig4_hopper_wall.png", "discharge_rate.png"]
+        files.append(("figures/", ", ".join(figures)))
+    return files
 
 
 def write_csv(path: Path, columns: list[str], rows: list[dict]) -> None:

@@ -19,7 +19,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat, forms
+from . import compat, forms, pruning
 from .boundaries import make_boundary
 from .errors import SceneError
 from .geometry import check_msh, physical_names, write_msh, write_polygon_msh
@@ -122,10 +122,13 @@ class Problem:
     """Spaces, fields, boundaries and the compiled residual/Jacobian of one scene."""
 
     def __init__(self, scene, comm=MPI.COMM_WORLD, mesh_file: Path | None = None,
-                 mesh=None):
+                 mesh=None, prune: bool = True):
         """`mesh`: (mesh, facet_tags) read from `mesh_file` already (a preceding scene's),
-        so that both problems share one partition and their fields' layouts agree."""
+        so that both problems share one partition and their fields' layouts agree.
+        `prune`: leave out what the scene does not need (pruning.py); False keeps every
+        piece of the model, at zero where the scene's coefficient is zero."""
         self.scene, self.comm = scene, comm
+        self.plan = pruning.plan(scene, prune)
         if mesh_file is None:
             mesh_file = prepare_mesh_file(scene) if comm.rank == 0 else None
             mesh_file = comm.bcast(mesh_file, root=0)
@@ -150,7 +153,10 @@ class Problem:
         Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
-        self.v_predicted = dolfinx.fem.Function(V)  # the step's predictor (set_time)
+        # The step's predictor (set_time), to which the quasi-static step viscosity refers.
+        self.v_predicted = None
+        if scene.loading.quasi_static and self.plan.keeps("step_viscosity"):
+            self.v_predicted = dolfinx.fem.Function(V)
         self.stress_n = dolfinx.fem.Function(Q, name="stress_history")
         # The solver's continuation retry (solver.StepSolver.solve_with_continuation).
         self.continuation_viscosity = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
@@ -166,18 +172,19 @@ class Problem:
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
-        if not scene.loading.quasi_static:
+        if self.plan.keeps("stress_transport"):
             from .convection import StressConvection
             self.convection = StressConvection(self.mesh, Q, self.v_n, self.ctx.dt,
                                                forms.quadrature_degree(degree))
-        self.material = forms.material_for(scene.material, self.ctx, scene.solver.tangent,
-                                           self.convection,
-                                           apex_floor=scene.loading.quasi_static)
-        self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty)
+        self.material = forms.material_for(
+            scene.material, self.ctx, scene.solver.tangent, self.convection,
+            apex_floor=scene.loading.quasi_static, plan=self.plan,
+            transport_weight=1.0 if self.plan.needed("stress_transport") else 0.0)
+        self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty, self.plan)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
 
-        self.terms = forms.bulk_terms(self.ctx, self.material, scene)
+        self.terms = forms.bulk_terms(self.ctx, self.material, scene, self.plan)
         for boundary in self.boundaries:
             self.terms.update(boundary.terms())
         residual = forms.residual(self.terms)
@@ -228,7 +235,7 @@ class Problem:
         if loading.quasi_static:
             previous = self._load_rate
             self.predictor_scale = rate / previous if previous else 1.0
-        if loading.quasi_static and "step_viscosity" in self.terms:  # its only reader
+        if self.v_predicted is not None:  # the quasi-static step viscosity's
             self.v_predicted.x.array[:] = self.predictor_scale * self.v_n.x.array
         self._pending_load_rate = rate
         for boundary in self.boundaries:
@@ -262,8 +269,8 @@ class Problem:
         return self._cfl_per_second
 
     def _measure_cfl_per_second(self) -> float:
-        if self.convection is None or not self.convection.active:
-            return 0.0
+        if not self.plan.needed("stress_transport") or not self.convection.active:
+            return 0.0  # a quasi-static scene has no convection to bound
         return self.convection.cfl() / float(self.ctx.dt.value)
 
     def mass_flux(self, name: str) -> float:
@@ -279,7 +286,7 @@ class Problem:
     def step_quantities(self) -> dict:
         """Per-step figures for history.csv, of the step just committed."""
         out = {"discharge_rate": self.mass_flux("outlet"), "inflow_rate": -self.mass_flux("top")}
-        if self.convection is not None:
+        if self.plan.needed("inertia"):
             out["cfl"] = self._cfl_per_second * float(self.ctx.dt.value)
             out["kinetic_energy"] = self.kinetic_energy()
         return out
@@ -315,7 +322,10 @@ class Problem:
         self.material.load_state(other.material)
         theirs = {b.name: b for b in other.boundaries}
         for boundary in self.boundaries:
-            if boundary.name in theirs and type(theirs[boundary.name]) is type(boundary):
+            # A wall takes what it shares with theirs: a slip wall (a friction wall pruned
+            # at mu_w = 0) a friction wall's normal gap, and the other way round.
+            other_kind = type(theirs.get(boundary.name))
+            if isinstance(boundary, other_kind) or issubclass(other_kind, type(boundary)):
                 boundary.load_state(theirs[boundary.name].state())
 
     def state(self) -> tuple[dict, dict]:
@@ -499,6 +509,41 @@ class Problem:
 
     def term_names(self) -> list[str]:
         return list(self.terms)
+
+    def held_functions(self) -> dict:
+        """Every dolfinx Function the problem holds (its own, its material's, boundaries'
+        and stress transport's), by owner and attribute: what the run stores."""
+        owners = {"problem": self, "material": self.material, "convection": self.convection,
+                  **{f"boundary {b.name}": b for b in self.boundaries}}
+        held, seen = {}, set()
+        for owner, obj in owners.items():
+            for attribute, value in (vars(obj).items() if obj is not None else ()):
+                # Each once: the stress transport's velocity is v^n itself.
+                if isinstance(value, dolfinx.fem.Function) and id(value) not in seen:
+                    seen.add(id(value))
+                    held[f"{owner}.{attribute}"] = value
+        return held
+
+    def footprint(self) -> dict:
+        """What this problem assembles and stores, counted over all ranks: its named terms,
+        the size of its residual and Jacobian integrands (UFL nodes: the work per
+        quadrature point the kernels do), the values its functions hold, and whether it
+        runs a return map. `tests/test_pruning.py` compares pruned with kept."""
+        from ufl.algorithms import expand_derivatives
+        from ufl.corealg.traversal import unique_pre_traversal
+
+        def nodes(form):
+            return sum(len(list(unique_pre_traversal(i.integrand()))) for i in form.integrals())
+        residual = forms.residual(self.terms)
+        stored = 0
+        for function in self.held_functions().values():
+            index_map = function.function_space.dofmap.index_map
+            stored += index_map.size_global * function.function_space.dofmap.index_map_bs
+        return {"terms": len(self.terms), "residual_nodes": nodes(residual),
+                "jacobian_nodes": nodes(expand_derivatives(
+                    self._jacobian(residual, preconditioner=True))),
+                "stored_values": stored, "return_map": self.material.needs_return_map,
+                "stress_transport": self.convection is not None}
 
     @property
     def dofs(self) -> int:

@@ -130,10 +130,10 @@ def _preceding_scene(scene: Scene) -> Scene | None:
 
 
 def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
-                   quiet: bool = False, stop_requested=None) -> Problem:
+                   quiet: bool = False, stop_requested=None, prune: bool = True) -> Problem:
     """Run the preceding scene `first` in memory; its problem's mesh and state seed the
     run of scene `name`."""
-    problem = Problem(first, comm, mesh_file=mesh_file)
+    problem = Problem(first, comm, mesh_file=mesh_file, prune=prune)
     problem.apply_initial_velocity()
     log(f"{name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
     try:
@@ -191,7 +191,7 @@ def _sampler(problem, stations, means, comm):
 
 
 def _time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_requested,
-                         first) -> dict:
+                         first, prune: bool = True) -> dict:
     """time.error_estimate: the companion run at 2 dt from the same initial state (the
     preceding scene's, rerun if this run was resumed), in memory, and the estimate
     (time_error.estimate); on rank 0. A companion that fails is reported, not fatal."""
@@ -202,8 +202,8 @@ def _time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_request
         preceding = _preceding_scene(twin)
         if preceding is not None and first is None:
             first = _run_preceding(preceding, label, mesh_file, comm, log, quiet,
-                                   stop_requested)
-        problem = Problem(twin, comm, mesh_file=mesh_file,
+                                   stop_requested, prune)
+        problem = Problem(twin, comm, mesh_file=mesh_file, prune=prune,
                           mesh=None if first is None else (first.mesh, first.facet_tags))
         if first is not None:
             problem.load_state(first)
@@ -229,7 +229,7 @@ def _time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_request
 
 
 def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
-              resume: bool = False, stop_requested=None) -> RunResult:
+              resume: bool = False, stop_requested=None, prune: bool = True) -> RunResult:
     """Run `scene` and write fields, wall pressures, history and summary into `directory`.
 
     Raises SceneError before anything is written, SolverError (after keeping the partial
@@ -237,10 +237,11 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
     checkpoint of DIRECTORY.partial (a killed or interrupted run) or of DIRECTORY (a
     finished one, extended to this scene's t_end). `stop_requested()`: collective, a
     signal number once the run should stop after the current step (solver.Interrupted).
+    `prune`: leave out what the scene does not need (pruning.py; run.py --no-prune: False).
     """
     mesh_file = validate(scene, comm)
     try:
-        return _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested)
+        return _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested, prune)
     finally:
         # A mesh made for this run (not a stored or user file) goes with it.
         if comm.rank == 0 and scene.mesh_path() is None and \
@@ -248,7 +249,8 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
             shutil.rmtree(mesh_file.parent, ignore_errors=True)
 
 
-def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> RunResult:
+def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
+         prune) -> RunResult:
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
     preceding = None if resume else _preceding_scene(scene)  # a bad one fails up front
@@ -260,17 +262,17 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
     try:
         if resume:
             _check_resumable(scene, out)
-            problem = Problem(scene, comm, mesh_file=mesh_file)
+            problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune)
             loop, extra = checkpoint.read(out, problem)
             log(f"{scene.name}: resuming from step {loop['step']} (t = {loop['t']:.6g} s)")
         elif preceding is not None:
             first = _run_preceding(preceding, scene.name, mesh_file, comm, log, quiet,
-                                   stop_requested)
-            problem = Problem(scene, comm, mesh_file=mesh_file,
+                                   stop_requested, prune)
+            problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune,
                               mesh=(first.mesh, first.facet_tags))
             problem.load_state(first)
         else:
-            problem = Problem(scene, comm, mesh_file=mesh_file)
+            problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune)
         if not resume:
             problem.apply_initial_velocity()  # after load_state: it replaces the rest state
     except SolverError:
@@ -358,7 +360,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         time_error_estimate = None
         if means is not None:
             time_error_estimate = _time_error_estimate(scene, means, mesh_file, comm, log,
-                                                       quiet, stop_requested, first)
+                                                       quiet, stop_requested, first, prune)
     except Interrupted as stop:
         if progress is not None:
             progress.close()
@@ -402,6 +404,11 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested) -> Ru
         "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
         "equilibrium_error": abs(total - weight) / weight if weight > 0 else 0.0,
         "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
+        # What the scene left out and why (pruning.py); with --no-prune, what was kept in
+        # at a zero coefficient.
+        "pruned": problem.plan.prune,
+        "left_out": {p.name: p.reason for p in problem.plan.left_out()},
+        "kept_at_zero": {p.name: p.reason for p in problem.plan.kept_at_zero()},
         "velocity_degree": scene.solver.degree,
         "line_search": line_search_for(problem),
         # Of the converged steps that iterated: the share whose last iteration contracted
@@ -480,6 +487,23 @@ def _command_prefix(comm) -> list[str]:
     return ["mpirun", "-n", str(comm.size), "run.py"]
 
 
+def _explain(scene: Scene, comm, prune: bool) -> int:
+    """run.py SCENE --explain: the scene's problem built (mesh, spaces, forms), described,
+    not solved; nothing is written."""
+    from .explain import explain
+    mesh_file = validate(scene, comm)
+    preceding = _preceding_scene(scene)
+    try:
+        text = explain(scene, comm, mesh_file, prune, preceding.name if preceding else None)
+    finally:
+        if comm.rank == 0 and scene.mesh_path() is None and \
+                mesh_file.parent.name.startswith("hopper-mesh-"):
+            shutil.rmtree(mesh_file.parent, ignore_errors=True)
+    if comm.rank == 0:
+        print(text, end="", flush=True)
+    return 0
+
+
 def main(argv=None) -> int:
     given = list(sys.argv[1:] if argv is None else argv)
     if given[:1] == ["study"]:  # run.py study NAME ...: hopper_fenicsx.studies
@@ -500,6 +524,12 @@ def main(argv=None) -> int:
                         "interrupted run) or OUTPUT (a finished one, to a later t_end)")
     parser.add_argument("--allow-script", action="store_true",
                         help="trust the scene's mesh.script (Python) and run it")
+    parser.add_argument("--explain", action="store_true",
+                        help="print what the run is made of and what it leaves out, and "
+                        "stop (nothing is solved or written)")
+    parser.add_argument("--no-prune", dest="prune", action="store_false",
+                        help="keep every piece of the model, at zero where the scene's "
+                        "coefficient is zero (to measure what pruning saves)")
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
 
@@ -516,9 +546,11 @@ def main(argv=None) -> int:
         if args.petsc is not None:
             petsc = f"{scene.solver.petsc} {args.petsc}".strip()
             scene = scene.replace(solver=dataclasses.replace(scene.solver, petsc=petsc))
+        if args.explain:
+            return _explain(scene, comm, args.prune)
         output = Path(args.output or Path("results") / scene.name)
         run_scene(scene, output, comm, quiet=args.quiet, resume=args.resume,
-                  stop_requested=stop_requested)
+                  stop_requested=stop_requested, prune=args.prune)
     except SceneError as err:
         return fail(2, str(err))
     except SolverError as err:

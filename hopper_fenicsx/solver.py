@@ -55,7 +55,39 @@ def line_search_for(problem) -> str:
     if chosen != "auto":
         return chosen
     dynamic = not problem.scene.loading.quasi_static
-    return "cp" if dynamic and "step_viscosity" in problem.terms else "bt"
+    return "cp" if dynamic and problem.plan.needed("step_viscosity") else "bt"
+
+
+def describe(problem) -> list[str]:
+    """The solver pieces a run of `problem` uses, a line each (run.py --explain)."""
+    spec, scene = problem.scene.solver, problem.scene
+    modes = {"newton": "Newton: the exact Jacobian, assembled and LU-factored (MUMPS) every "
+             "iteration", "frozen": "quasi-Newton: the Jacobian assembled and factored once "
+             "a step, at its first iterate (the paper's eq. 28)",
+             "refresh": "modified Newton: the Jacobian kept across steps, reassembled when an "
+             f"iteration contracts by less than {spec.refresh_ratio:g}"}
+    lines = [f"SNES newtonls, {modes[spec.jacobian]}"]
+    if spec.linear == "krylov" and spec.jacobian != "newton":
+        lines.append("GMRES on the exact Jacobian (matrix-free), preconditioned by that LU")
+    chosen = line_search_for(problem)
+    why = "" if spec.line_search != "auto" else (
+        " (auto: the dynamic step viscosity's steps)" if chosen == "cp" else " (auto)")
+    lines.append(f"line search {chosen}{why}; rtol {spec.rtol:g}, atol {spec.atol:g} of the "
+                 f"weight, at most {spec.max_iterations} iterations")
+    lines.append(f"tangent: {spec.tangent}" if problem.material.needs_return_map
+                 else "tangent: the elastic stiffness (no return map)")
+    if any(hasattr(b, "tie_counts") for b in problem.boundaries):
+        lines.append("a step from rest onto unloaded friction walls: an elastic predictor "
+                     "picks the friction branches, then continuation")
+    lines.append("a failed step: " + ("continuation in an artificial viscosity, then half "
+                                      "the step" if scene.loading.quasi_static else
+                                      "half the step, continuation at the floor"))
+    if not scene.loading.quasi_static and scene.time.max_cfl > 0:
+        lines.append(f"dt capped at stress-convection CFL {scene.time.max_cfl:g}")
+    if scene.time.error_estimate:
+        lines.append(f"a companion run at dt = {2 * scene.time.dt:g} s for the time-error "
+                     "estimate")
+    return lines
 
 
 def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> dict:

@@ -14,7 +14,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from hopper_fenicsx import compat, forms
+from hopper_fenicsx import compat, forms, pruning
 from hopper_fenicsx.scene import MaterialSpec
 
 pytestmark = pytest.mark.parallel
@@ -32,7 +32,7 @@ def scene_with(terms: str):
     return types.SimpleNamespace(
         material=types.SimpleNamespace(model="elastic", rho=RHO,
                                        viscosity=VISCOSITY if dynamic else 0.0),
-        loading=types.SimpleNamespace(gravity=0.0, quasi_static=not dynamic))
+        loading=types.SimpleNamespace(gravity=0.0, quasi_static=not dynamic), boundaries={})
 
 
 def l2_error(n: int, degree: int, terms: str) -> float:
@@ -57,7 +57,7 @@ def l2_error(n: int, degree: int, terms: str) -> float:
     if terms == "dynamic":
         source += (-ufl.div(forms.viscous_stress(v_exact, VISCOSITY))
                    + RHO * v_exact / dt + RHO * ufl.grad(v_exact) * v_exact)
-    named = forms.bulk_terms(ctx, elastic, scene)
+    named = forms.bulk_terms(ctx, elastic, scene, pruning.plan(scene))
     assert set(named) == ({"stress"} if terms == "elastic" else
                           {"stress", "viscous", "inertia", "momentum_convection"})
     F = forms.residual(named) - ufl.dot(source, ctx.w) * ufl.dx(degree=2 * degree + 2)

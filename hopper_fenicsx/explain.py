@@ -1,0 +1,63 @@
+"""run.py SCENE --explain: what a scene's run is made of and what it leaves out, without
+solving. Everything listed is read off the built problem (its terms, its functions, its
+history, its outputs, its solver pieces), and every omission off `pruning.plan` with the
+scene's field that decides it."""
+from __future__ import annotations
+
+from . import io, solver
+from .problem import Problem
+
+
+def _where(function, problem) -> str:
+    """Where a function's values live: nodes of V, stress points, cells, or its own space."""
+    index_map = function.function_space.dofmap.index_map
+    count, bs = index_map.size_global, function.function_space.dofmap.index_map_bs
+    spaces = {problem.ctx.V.dofmap.index_map.size_global: "node",
+              problem.ctx.Q.dofmap.index_map.size_global: "stress point",
+              problem.mesh.topology.index_map(2).size_global: "cell"}
+    return f"{bs} per {spaces.get(count, 'dof')} ({count * bs} values)"
+
+
+def describe(problem, preceding: str | None = None) -> str:
+    """The explanation of `problem` (collective: it counts over all ranks)."""
+    scene, plan, ctx = problem.scene, problem.plan, problem.ctx
+    kind = "quasi-static" if scene.loading.quasi_static else "dynamic"
+    points = ctx.Q.dofmap.index_map.size_global
+    lines = [f"{scene.name}: {kind} {scene.material.model}, P{scene.solver.degree} velocity, "
+             f"{problem.dofs} velocity dofs, {points} stress points, {problem.comm.size} "
+             f"rank(s); " + ("pruned (what the scene does not need is left out)" if plan.prune
+                             else "--no-prune: every piece kept")]
+    if preceding:
+        lines.append(f"initial state: the end of scene '{preceding}' (run first, in memory; "
+                     f"run.py {preceding} --explain shows it)")
+    lines += ["", f"terms ({len(problem.terms)}):", *(f"  {name}" for name in problem.terms)]
+    lines += ["", "fields held (owner.attribute: values per node or stress point):"]
+    lines += [f"  {name}: {_where(f, problem)}" for name, f in problem.held_functions().items()]
+    history, _ = problem.state()
+    lines += ["", "history (what a step leaves to the next; checkpointed):",
+              *(f"  {name}" for name in history)]
+    walls = [b for b in problem.boundaries]
+    lines += ["", "boundaries:"]
+    for b in walls:
+        state = ", ".join(b.state()) or "no history"
+        lines.append(f"  {b.name}: {type(b).__name__} ({scene.boundaries[b.name].kind}); "
+                     f"{state}")
+    lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in io.output_files(problem))]
+    lines += ["", "solver:", *(f"  {line}" for line in solver.describe(problem))]
+    footprint = problem.footprint()
+    lines += ["", f"footprint: {footprint['terms']} terms, residual {footprint['residual_nodes']} "
+              f"and Jacobian {footprint['jacobian_nodes']} UFL nodes, "
+              f"{footprint['stored_values']} stored values"]
+    left = plan.left_out()
+    lines += ["", f"left out ({len(left)}):" if left else "left out: nothing"]
+    lines += [f"  {p.name}: absent, {p.reason}\n      ({p.what})" for p in left]
+    zero = plan.kept_at_zero()
+    if zero:
+        lines += ["", "kept at a zero coefficient (--no-prune):",
+                  *(f"  {p.name}: {p.reason}" for p in zero)]
+    return "\n".join(lines) + "\n"
+
+
+def explain(scene, comm, mesh_file, prune: bool = True, preceding: str | None = None) -> str:
+    problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune)
+    return describe(problem, preceding)
