@@ -40,8 +40,8 @@ def describe(problem, preceding: str | None = None) -> str:
     lines += ["", "boundaries:"]
     for b in walls:
         state = ", ".join(b.state()) or "no history"
-        lines.append(f"  {b.name}: {type(b).__name__} ({scene.boundaries[b.name].kind}); "
-                     f"{state}")
+        lines.append(f"  {b.name}: kind {scene.boundaries[b.name].kind}, built as "
+                     f"{type(b).__name__}; {state}")
     lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in io.output_files(problem))]
     lines += ["", "solver:", *(f"  {line}" for line in solver.describe(problem))]
     footprint = problem.footprint()

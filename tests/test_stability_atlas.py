@@ -48,3 +48,40 @@ def test_inviscid_flow_opens_fast_and_stays_below_beverloos_scale(results):
     1e3 Pa s, which damps the opening), and it stays below that scale."""
     inviscid = results["discharge viscosity=0"]
     assert 0.3 < inviscid.checks["final_rate"] < 1.0
+
+
+TWO_RANKS = ["fill E=5e5", "discharge mesh_size=0.1"]
+
+
+@pytest.fixture(scope="module")
+def on_two_ranks(tmp_path_factory, comm):
+    if comm.size > 1:
+        pytest.skip("runs its own processes")
+    directory = tmp_path_factory.mktemp("atlas2")
+    return {name: stability.run_case(CASES[name], directory, ranks=2) for name in TWO_RANKS}
+
+
+@pytest.mark.parametrize("name", TWO_RANKS)
+def test_atlas_case_on_two_ranks_matches_one(results, on_two_ranks, name):
+    """The case under mpirun -n 2 (run.py -n 2): the same outcome and the same checks to
+    solver tolerance (measured: equal to 1e-14, the fill's equilibrium error to 1e-7 of
+    itself)."""
+    one, two = results[name], on_two_ranks[name]
+    assert two.outcome == "completed", (two.outcome, two.message)
+    assert two.steps == one.steps and two.retries == one.retries
+    for key, value in one.checks.items():
+        tolerance = 1e-3 * abs(value) if key == "equilibrium" else 1e-8 * max(abs(value), 1e-6)
+        assert abs(two.checks[key] - value) <= tolerance, key
+
+
+def test_an_atlas_case_kept_whole_leaves_nothing_out_and_checks_alike(tmp_path):
+    """The atlas's --no-prune companion (for the time pruning saves): the fill at E = 5e5
+    leaves out inertia, stress transport and the viscous term; kept whole, nothing is
+    left out and the checks are the same."""
+    case = CASES["fill E=5e5"]
+    pruned = stability.run_case(case, tmp_path)
+    kept = stability.run_case(case, tmp_path, prune=False)
+    assert {"inertia", "stress_transport", "viscous"} <= set(pruned.left_out)
+    assert kept.left_out == ()
+    assert kept.checks["pressure_bound"] == pytest.approx(pruned.checks["pressure_bound"],
+                                                          rel=1e-8)

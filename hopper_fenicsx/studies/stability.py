@@ -66,11 +66,13 @@ class Case:
     group: str = ""
     expect: str = ""  # what a user should expect (in atlas.md)
 
-    def command(self, directory: Path) -> list[str]:
+    def command(self, directory: Path, ranks: int = 1, prune: bool = True) -> list[str]:
+        """`ranks` > 1: under mpirun (run.py -n); `prune=False`: run.py --no-prune."""
         extra = SHORT if self.scene == "discharge" else ()
         sets = [f"--set={o}" for o in (*extra, *QUIET, *self.overrides)]
-        return [sys.executable, str(ROOT / "run.py"), self.scene, "-o", str(directory), "-q",
-                *sets]
+        launch = ["-n", str(ranks)] if ranks > 1 else []
+        return [sys.executable, str(ROOT / "run.py"), *launch, self.scene, "-o",
+                str(directory), "-q", *sets, *([] if prune else ["--no-prune"])]
 
 
 def _cases() -> list[Case]:
@@ -137,6 +139,14 @@ class Result:
     retries: int = 0
     iterations_per_step: float = math.nan
     checks: dict = field(default_factory=dict)
+    solve_seconds: float = math.nan  # the scene's step loop (summary.json solve_time_s)
+    left_out: tuple = ()  # what the scene left out (summary.json left_out)
+    kept_solve_seconds: float = math.nan  # the same case with --no-prune, if run
+
+    @property
+    def pruning_saved(self) -> float:
+        """The share of the step loop's time that pruning saved, against --no-prune."""
+        return 1.0 - self.solve_seconds / self.kept_solve_seconds
 
 
 def _limit_memory():  # in the child, before exec
@@ -152,12 +162,17 @@ def _environment() -> dict:
     return env
 
 
-def run_case(case: Case, directory: Path, time_limit: float = TIME_LIMIT) -> Result:
-    out = directory / "runs" / case.name.replace(" ", "_").replace("=", "-").replace(
-        "(", "").replace(")", "").replace(",", "")
+def run_case(case: Case, directory: Path, time_limit: float = TIME_LIMIT, ranks: int = 1,
+             prune: bool = True) -> Result:
+    """One case in a process of its own (on `ranks` MPI ranks; `prune=False`: with
+    --no-prune), classified and checked."""
+    tag = "" if ranks == 1 else f"-{ranks}ranks"
+    tag += "" if prune else "-kept"
+    out = directory / "runs" / (case.name.replace(" ", "_").replace("=", "-").replace(
+        "(", "").replace(")", "").replace(",", "") + tag)
     start = time.perf_counter()
     try:
-        done = subprocess.run(case.command(out), capture_output=True, text=True,
+        done = subprocess.run(case.command(out, ranks, prune), capture_output=True, text=True,
                               timeout=time_limit, cwd=ROOT, env=_environment(),
                               preexec_fn=_limit_memory)
     except subprocess.TimeoutExpired:
@@ -168,7 +183,10 @@ def run_case(case: Case, directory: Path, time_limit: float = TIME_LIMIT) -> Res
     errors = [line for line in err if line.startswith("error: ")]
     if "MemoryError" in done.stderr or "std::bad_alloc" in done.stderr:
         return Result(case, "out of memory", done.returncode, seconds, err[-1] if err else "")
-    if "Traceback" in done.stderr or done.returncode not in (0, 1, 2):
+    # A status 1 or 2 without the program's one "error:" line did not come from it (e.g.
+    # mpirun refusing to start): a crash, not an undiagnosed stop.
+    undiagnosed = done.returncode in (1, 2) and not errors
+    if "Traceback" in done.stderr or done.returncode not in (0, 1, 2) or undiagnosed:
         tail = err[-1] if err else f"exit {done.returncode}"
         return Result(case, "crashed", done.returncode, seconds, tail[:300])
     if done.returncode == 2:
@@ -189,6 +207,8 @@ def _read_outputs(result: Result, out: Path) -> None:
     walls = read_csv(out / "wall_pressure.csv")
     history = [h for h in read_csv(out / "history.csv") if h["converged"] == 1]
     result.steps, result.retries = int(summary["steps"]), int(summary["retries"])
+    result.solve_seconds = float(summary["solve_time_s"])
+    result.left_out = tuple(summary.get("left_out", {}))
     result.iterations_per_step = float(summary["mean_iterations_per_step"])
     values = [v for row in walls + history for v in row.values() if isinstance(v, float)]
     if not all(math.isfinite(v) for v in values):
@@ -237,14 +257,19 @@ def failed_checks(result: Result) -> list[str]:
             and math.isfinite(result.checks[k]) and not test(result.checks[k])]
 
 
-def run_atlas(cases, directory: Path, jobs: int = 1, log=print) -> list[Result]:
+def run_atlas(cases, directory: Path, jobs: int = 1, log=print,
+              kept: bool = True) -> list[Result]:
+    """Every case, then (`kept`) the same case with --no-prune right after it in the same
+    job, for the time the pruning saves."""
+    from .. import io  # noqa: F401  here, in the main thread: gmsh's import sets a signal
     directory = Path(directory)
     (directory / "runs").mkdir(parents=True, exist_ok=True)
     results = [None] * len(cases)
 
     def one(i):
-        results[i] = run_case(cases[i], directory)
-        r = results[i]
+        results[i] = r = run_case(cases[i], directory)
+        if kept and r.outcome == "completed" and r.left_out:
+            r.kept_solve_seconds = run_case(cases[i], directory, prune=False).solve_seconds
         log(f"stability: {cases[i].name}: {r.outcome} in {r.seconds:.1f} s"
             + (f" ({r.message})" if r.message else ""), flush=True)
 
@@ -257,7 +282,8 @@ def run_atlas(cases, directory: Path, jobs: int = 1, log=print) -> list[Result]:
 def write_outputs(results: list[Result], directory: Path) -> None:
     keys = sorted({k for r in results for k in r.checks})
     columns = ["case", "group", "scene", "overrides", "outcome", "status", "seconds", "steps",
-               "retries", "iterations_per_step", *keys, "failed_checks", "message"]
+               "retries", "iterations_per_step", *keys, "failed_checks", "solve_seconds",
+               "kept_solve_seconds", "left_out", "message"]
     with open(directory / "atlas.csv", "w", newline="") as handle:
         writer = csv.DictWriter(handle, columns)
         writer.writeheader()
@@ -269,7 +295,9 @@ def write_outputs(results: list[Result], directory: Path) -> None:
                              "iterations_per_step": f"{r.iterations_per_step:.3g}",
                              **{k: f"{r.checks[k]:.4g}" for k in keys if k in r.checks},
                              "failed_checks": " ".join(failed_checks(r)),
-                             "message": r.message})
+                             "solve_seconds": f"{r.solve_seconds:.3g}",
+                             "kept_solve_seconds": f"{r.kept_solve_seconds:.3g}",
+                             "left_out": " ".join(r.left_out), "message": r.message})
     (directory / "atlas.md").write_text(report(results))
     plot(results, directory / "atlas.png")
 
@@ -283,17 +311,25 @@ def report(results: list[Result]) -> str:
              + ", ".join(f"{n} {k}" for k, n in sorted(counts.items())) + ".", "",
              "Definitions: `hopper_fenicsx/studies/stability.py`. A discharge case runs the "
              "gate opening (t <= 0.1 s) after its own fill; every case has the default "
-             "solver settings.", "",
+             "solver settings. *Left out*: what the case's run leaves out (summary.json "
+             "`left_out`, `run.py SCENE --explain`); *saved*: the share of the step loop's "
+             "time (solve_time_s, compilation excluded) that this saved against the same "
+             "case with `--no-prune` (every piece kept at a zero weight), run right after "
+             "it in the same job.", "",
              "| case | outcome | s | steps (retries) | it/step | p / rho g z | KE / (W H) "
-             "| checks failed | message |", "|---|---|---|---|---|---|---|---|---|"]
+             "| checks failed | left out | saved | message |",
+             "|---|---|---|---|---|---|---|---|---|---|---|"]
     for r in results:
         c = r.checks
 
         def fmt(key):
             return f"{c[key]:.3g}" if key in c and math.isfinite(c[key]) else ""
+        saved = r.pruning_saved
         lines.append(f"| {r.case.name} | {r.outcome} | {r.seconds:.1f} | {r.steps} "
                      f"({r.retries}) | {r.iterations_per_step:.3g} | {fmt('pressure_bound')} | "
                      f"{fmt('kinetic')} | {' '.join(failed_checks(r))} | "
+                     f"{', '.join(r.left_out)} | "
+                     f"{f'{100 * saved:.0f}%' if math.isfinite(saved) else ''} | "
                      f"{r.message or r.case.expect} |")
     return "\n".join(lines) + "\n"
 
