@@ -36,9 +36,8 @@ def describe(problem, preceding: str | None = None) -> str:
     history, _ = problem.state()
     lines += ["", "history (what a step leaves to the next; checkpointed):",
               *(f"  {name}" for name in history)]
-    walls = [b for b in problem.boundaries]
     lines += ["", "boundaries:"]
-    for b in walls:
+    for b in problem.boundaries:
         state = ", ".join(b.state()) or "no history"
         lines.append(f"  {b.name}: kind {scene.boundaries[b.name].kind}, built as "
                      f"{type(b).__name__}; {state}")

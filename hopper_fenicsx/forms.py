@@ -350,9 +350,8 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
         # a load ramps at a constant rate; it never resists coming to rest.
         predicted = ctx.v_n if ctx.v_predicted is None else ctx.v_predicted
         ratio = scene.solver.step_viscosity if plan.needed("step_viscosity") else 1.0
-        terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", ratio * ctx.E
-                                                 * ctx.dt * ufl.inner(
-            ufl.grad(ctx.v - predicted), ufl.grad(w)) * ctx.dx)
+        dashpot = ratio * ctx.E * ctx.dt * ufl.inner(ufl.grad(ctx.v - predicted), ufl.grad(w))
+        terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", dashpot * ctx.dx)
     if plan.keeps("step_viscosity") and not quasi_static:
         # The dynamic steps' version: the material's viscosity topped up to
         # dynamic_step_viscosity * E * dt by a dashpot on the step's change of velocity.
@@ -363,8 +362,8 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
         # a steady flow and as dt falls to mu / (1e-2 E).
         top_up = ufl.max_value(
             scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - scene.material.viscosity, 0.0)
-        terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", top_up * ufl.inner(
-            ufl.grad(ctx.v - ctx.v_n), ufl.grad(w)) * ctx.dx)
+        dashpot = top_up * ufl.inner(ufl.grad(ctx.v - ctx.v_n), ufl.grad(w))
+        terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", dashpot * ctx.dx)
     if plan.keeps("inertia"):
         terms["inertia"] = _unless_needed(ctx, plan, "inertia", rho * ctx.inverse_dt * ufl.dot(
             ctx.v - ctx.v_n, w) * ctx.dx)

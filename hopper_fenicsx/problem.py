@@ -356,7 +356,8 @@ class Problem:
                 else:  # per owned wall node (e.g. which nodes slip)
                     out[f"boundary/{boundary.name}/{name}"] = (
                         values.reshape(-1, 1), nodes[boundary.nodes], len(boundary.nodes))
-        scalars = {"load_rate": self._load_rate, "cfl_per_second": self._cfl_per_second}
+        scalars = {"load_rate": self._load_rate, "cfl_per_second": self._cfl_per_second,
+                   "pruned": int(self.plan.prune)}
         return out, scalars
 
     def _quadrature_point_coordinates(self) -> np.ndarray:
@@ -370,7 +371,12 @@ class Problem:
         return self._point_coordinates
 
     def restore(self, arrays: dict, scalars: dict) -> None:
-        """The inverse of state(): `arrays` holds every local row (ghosts included)."""
+        """The inverse of state(): `arrays` holds every local row (ghosts included). A
+        state of the other pruning (--no-prune) holds other fields: refused."""
+        if bool(scalars.get("pruned", 1)) != self.plan.prune:
+            made = "without" if scalars.get("pruned", 1) else "with"
+            raise SceneError("--no-prune", f"the checkpoint was made {made} --no-prune: "
+                             "resume it the same way")
         def flat(name):
             return np.asarray(arrays[name]).ravel()
         self.v_n.x.array[:] = flat("v_n")

@@ -105,3 +105,17 @@ def test_a_quasi_static_scene_compiles_no_inertia_and_does_no_transport(runs, co
     assert "inertia" not in pruned.problem.terms and "inertia" in kept.problem.terms
     assert a["stored_values"] < b["stored_values"]
     assert agree(pruned, kept, comm) < 1e-8
+
+
+def test_a_checkpoint_resumes_only_with_its_own_pruning(runs, shared_dir, comm):
+    """A kept run's checkpoint holds fields a pruned run has not (and the other way round):
+    resuming it the other way is refused, naming the switch, before anything is written."""
+    from hopper_fenicsx.errors import SceneError
+    kept = runs["traction-free top"][2]
+    scene = load_scene("fill", [*COARSE, "time.t_end=1.2"])
+    before = sorted(p.name for p in kept.directory.iterdir()) if comm.rank == 0 else None
+    with pytest.raises(SceneError) as err:
+        run_scene(scene, kept.directory, comm, quiet=True, resume=True, prune=True)
+    assert err.value.field == "--no-prune"
+    if comm.rank == 0:
+        assert sorted(p.name for p in kept.directory.iterdir()) == before
