@@ -19,7 +19,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from . import compat, io
+from . import blas, compat, io
 from .errors import SceneError, SolverError
 from .launcher import FORWARDED, LAUNCHED
 from .problem import Problem, check_mesh_names, prepare_mesh_file
@@ -410,6 +410,9 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         "left_out": {p.name: p.reason for p in problem.plan.left_out()},
         "kept_at_zero": {p.name: p.reason for p in problem.plan.kept_at_zero()},
         "velocity_degree": scene.solver.degree,
+        # The BLAS that PETSc and MUMPS run on here (the factorisations' speed: OpenBLAS is
+        # 2.5-4x faster than the reference BLAS at 2e5 dofs and above).
+        "blas": blas.in_use(),
         "line_search": line_search_for(problem),
         # Of the converged steps that iterated: the share whose last iteration contracted
         # the residual by 100 or more (Newton's quadratic end game).

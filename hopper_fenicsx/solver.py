@@ -66,7 +66,12 @@ def describe(problem) -> list[str]:
              "a step, at its first iterate (the paper's eq. 28)",
              "refresh": "modified Newton: the Jacobian kept across steps, reassembled when an "
              f"iteration contracts by less than {spec.refresh_ratio:g}"}
-    lines = [f"SNES newtonls, {modes[spec.jacobian]}"]
+    from .blas import in_use
+    linear_algebra = in_use()
+    threads = linear_algebra["threads"]
+    lines = [f"SNES newtonls, {modes[spec.jacobian]}",
+             f"BLAS: {linear_algebra['kind']} ({linear_algebra['blas']}"
+             + (f", {threads} thread(s))" if threads else ")")]
     if spec.linear == "krylov" and spec.jacobian != "newton":
         lines.append("GMRES on the exact Jacobian (matrix-free), preconditioned by that LU")
     chosen = line_search_for(problem)
@@ -189,6 +194,7 @@ class StepResult:
     assembly_seconds: float
     return_map_seconds: float
     norms: tuple = ()  # the residual norm at every iteration, the start's first
+    residual_evaluations: int = 0  # each with the return map on its iterate
 
     @property
     def last_contraction(self) -> float | None:
@@ -214,7 +220,8 @@ def _combine(a: StepResult, b: StepResult) -> StepResult:
                       seconds=a.seconds + b.seconds,
                       assembly_seconds=a.assembly_seconds + b.assembly_seconds,
                       return_map_seconds=a.return_map_seconds + b.return_map_seconds,
-                      norms=a.norms + b.norms)
+                      norms=a.norms + b.norms,
+                      residual_evaluations=a.residual_evaluations + b.residual_evaluations)
 
 
 class _FactorisationCounter:
@@ -282,6 +289,7 @@ class StepSolver:
         self.spec = spec = problem.scene.solver
         comm = problem.comm
         self.jacobian_assemblies = 0
+        self.residual_evaluations = 0
         self.assembly_seconds = 0.0
         self.factorisations = _FactorisationCounter()
 
@@ -324,6 +332,7 @@ class StepSolver:
 
     def _residual(self, snes, x, b):
         start = timer.perf_counter()
+        self.residual_evaluations += 1
         self._set_iterate(x)
         with b.localForm() as local:
             local.set(0.0)
@@ -377,6 +386,7 @@ class StepSolver:
         p = self.problem
         start = timer.perf_counter()
         assemblies, factorisations = self.jacobian_assemblies, self.factorisations.count()
+        evaluations = self.residual_evaluations
         assembly_start, return_map_start = self.assembly_seconds, p.return_map_seconds
         self._norms = []
         if restart:
@@ -404,7 +414,8 @@ class StepSolver:
                           factorisations=self.factorisations.count() - factorisations,
                           seconds=timer.perf_counter() - start,
                           assembly_seconds=self.assembly_seconds - assembly_start - return_map,
-                          return_map_seconds=return_map, norms=tuple(self._norms))
+                          return_map_seconds=return_map, norms=tuple(self._norms),
+                          residual_evaluations=self.residual_evaluations - evaluations)
 
     # The artificial viscosity's path, as mu_c = 10^-e E dt (E dt: the elastic stress per
     # unit strain rate of one step): from e = 0 in steps of 2 (halved after a failed stage,
@@ -707,6 +718,7 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
                    "converged": int(result.converged), "reason": result.reason,
                    "iterations": result.iterations, "residual": result.residual,
                    "jacobian_assemblies": result.jacobian_assemblies,
+                   "residual_evaluations": result.residual_evaluations,
                    "factorisations": result.factorisations,
                    "linear_iterations": result.linear_iterations,
                    "seconds": result.seconds, "assembly_seconds": result.assembly_seconds,

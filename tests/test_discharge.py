@@ -5,6 +5,7 @@ The default scene runs 2 s and takes minutes (README); these tests run it with d
 over 0.3 s, which the measured default run shows is long enough for the rate to settle (it
 does within 0.05 s of the gate opening)."""
 import json
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -53,6 +54,10 @@ def test_output_contract(discharged):
     summary = json.loads((out / "summary.json").read_text())
     for key in ("jacobian_assemblies", "factorisations", "retries", "mean_iterations_per_step"):
         assert key in summary
+    # The BLAS read off the process's memory map: a loaded library, of a kind we know.
+    blas = summary["blas"]
+    assert blas["blas"] and Path(blas["blas"]).name.startswith("lib")
+    assert blas["kind"] == "reference" or blas["kind"].startswith("OpenBLAS")
     assert {"inertia", "momentum_convection", "viscous"} <= set(summary["terms"])
     # The output starts from the filled state and lands on the requested times.
     assert sorted({r["time"] for r in rows}) == pytest.approx([0.0, 0.1, 0.2, 0.3])
@@ -68,6 +73,9 @@ def test_newton_bookkeeping_and_quadratic_end(discharged):
     assert len([h for h in history if h["converged"] == 1]) == summary["steps"] == 75
     for h in history:
         assert h["jacobian_assemblies"] == h["factorisations"] == h["iterations"]
+        # A residual at the start and after each iteration; a line search that backtracks
+        # asks for more (the gate opening's first steps).
+        assert h["residual_evaluations"] >= h["iterations"] + 1
     assert summary["jacobian_assemblies"] == summary["factorisations"] == summary["iterations"] \
         + sum(h["iterations"] for h in history if h["converged"] == 0)
     assert summary["fast_final_contraction_fraction"] >= 0.9
