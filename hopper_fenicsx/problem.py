@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import contextlib
+import shutil
 import time
 import importlib.util
 import tempfile
@@ -38,13 +39,18 @@ def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
                                  f"{problem}")
         return path
     target = Path(workdir or tempfile.mkdtemp(prefix="hopper-mesh-")) / "mesh.msh"
-    if scene.mesh.polygon:
-        write_polygon_msh(scene.mesh.polygon, scene.mesh.edges, scene.mesh.size, target)
-    elif scene.mesh.script:
-        _mesh_from_script(Path(scene.base_dir) / scene.mesh.script, target,
-                          scene.mesh.arguments)
-    else:
-        write_msh(scene.geometry, target)
+    try:
+        if scene.mesh.polygon:
+            write_polygon_msh(scene.mesh.polygon, scene.mesh.edges, scene.mesh.size, target)
+        elif scene.mesh.script:
+            _mesh_from_script(Path(scene.base_dir) / scene.mesh.script, target,
+                              scene.mesh.arguments)
+        else:
+            write_msh(scene.geometry, target)
+    except BaseException:
+        if workdir is None:  # the temporary folder made here for a mesh that failed
+            shutil.rmtree(target.parent, ignore_errors=True)
+        raise
     return target
 
 
@@ -129,6 +135,7 @@ class Problem:
         piece of the model, at zero where the scene's coefficient is zero."""
         self.scene, self.comm = scene, comm
         self.plan = pruning.plan(scene, prune)
+        made = mesh_file is None and scene.mesh_path() is None  # a temporary gmsh file
         if mesh_file is None:
             mesh_file = prepare_mesh_file(scene) if comm.rank == 0 else None
             mesh_file = comm.bcast(mesh_file, root=0)
@@ -136,6 +143,10 @@ class Problem:
         boundary_ids = check_mesh_names(scene, self.mesh_file)
         if mesh is None:
             mesh = compat.read_msh(self.mesh_file, comm)[::2]
+        if made:  # read by every rank: the temporary folder this made goes
+            comm.Barrier()
+            if comm.rank == 0:
+                shutil.rmtree(self.mesh_file.parent, ignore_errors=True)
         self.mesh, self.facet_tags = mesh
         self.mesh.topology.create_connectivity(1, 2)
         self.return_map_seconds = 0.0
@@ -377,6 +388,7 @@ class Problem:
             made = "without" if scalars.get("pruned", 1) else "with"
             raise SceneError("--no-prune", f"the checkpoint was made {made} --no-prune: "
                              "resume it the same way")
+
         def flat(name):
             return np.asarray(arrays[name]).ravel()
         self.v_n.x.array[:] = flat("v_n")

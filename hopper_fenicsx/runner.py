@@ -101,10 +101,16 @@ def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
         except SceneError as err:
             error = err
     error = comm.bcast(error, root=0)
-    if error is not None:
-        raise error
-    check_petsc_options(scene.solver)  # every rank: a throwaway solver on COMM_SELF
-    return Path(comm.bcast(mesh_file, root=0))
+    mesh_file = comm.bcast(mesh_file, root=0)
+    try:
+        if error is not None:
+            raise error
+        check_petsc_options(scene.solver)  # every rank: a throwaway solver on COMM_SELF
+    except SceneError:
+        if mesh_file is not None:  # a mesh made for a run that will not happen
+            _remove_made_mesh(scene, Path(mesh_file), comm)
+        raise
+    return Path(mesh_file)
 
 
 def _preceding_scene(scene: Scene) -> Scene | None:
@@ -243,10 +249,14 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
     try:
         return _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested, prune)
     finally:
-        # A mesh made for this run (not a stored or user file) goes with it.
-        if comm.rank == 0 and scene.mesh_path() is None and \
-                mesh_file.parent.name.startswith("hopper-mesh-"):
-            shutil.rmtree(mesh_file.parent, ignore_errors=True)
+        _remove_made_mesh(scene, mesh_file, comm)
+
+
+def _remove_made_mesh(scene: Scene, mesh_file: Path, comm) -> None:
+    """A mesh made for this run (not a stored or user file) goes with it."""
+    if comm.rank == 0 and scene.mesh_path() is None and \
+            mesh_file.parent.name.startswith("hopper-mesh-"):
+        shutil.rmtree(mesh_file.parent, ignore_errors=True)
 
 
 def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
@@ -499,9 +509,7 @@ def _explain(scene: Scene, comm, prune: bool) -> int:
     try:
         text = explain(scene, comm, mesh_file, prune, preceding.name if preceding else None)
     finally:
-        if comm.rank == 0 and scene.mesh_path() is None and \
-                mesh_file.parent.name.startswith("hopper-mesh-"):
-            shutil.rmtree(mesh_file.parent, ignore_errors=True)
+        _remove_made_mesh(scene, mesh_file, comm)
     if comm.rank == 0:
         print(text, end="", flush=True)
     return 0

@@ -178,6 +178,21 @@ def test_mesh_script_that_raises_exits_2(tmp_path, capsys):
     assert "unexpected keyword argument 'depth'" in line
 
 
+def test_a_refused_scene_leaves_no_temporary_mesh(tmp_path, capsys, monkeypatch):
+    """A mesh made for a run that is refused (a script that raises, or a mesh without the
+    scene's boundary names) goes with the refusal: no hopper-mesh-* folder is left."""
+    import tempfile
+    scratch = tmp_path / "scratch"
+    scratch.mkdir()
+    monkeypatch.setattr(tempfile, "tempdir", str(scratch))
+    scene = rectangle_scene(tmp_path)
+    trusted = {"scene": scene, "flags": ["--allow-script"]}
+    exits_naming(capsys, tmp_path, "mesh.script", "mesh.parameters.width=-1", **trusted)
+    exits_naming(capsys, tmp_path, "boundaries.nowhere", "boundaries.nowhere.kind=rigid",
+                 **trusted)
+    assert list(scratch.iterdir()) == []
+
+
 def test_mesh_parameters_without_script_exit_2(tmp_path, capsys):
     exits_naming(capsys, tmp_path, "mesh.parameters", "mesh.parameters.width=1")
 
