@@ -29,7 +29,7 @@ REACTION_COLUMNS = ["time", "boundary", "Fx", "Fy", "F_normal", "F_tangential"]
 HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
                    "residual_evaluations", "jacobian_assemblies", "factorisations", "linear_iterations", "seconds",
                    "assembly_seconds", "solve_seconds", "return_map_seconds",
-                   "last_contraction", "continuation", "cfl", "discharge_rate",
+                   "last_contraction", "continuation", "newton_redo", "cfl", "discharge_rate",
                    "inflow_rate", "kinetic_energy"]
 # output.residuals: one row per SNES iteration of every attempted step (norm 0 is the start).
 RESIDUAL_COLUMNS = ["step", "time", "dt", "converged", "iteration", "norm", "contraction"]

@@ -18,10 +18,13 @@ from pathlib import Path
 KNOWN = Path(__file__).parent / "data" / "known_errors"
 # What may differ between a run and the studied scene: the study's knobs, the run's length
 # and its output, the text, and the solver's path to the same answer (the line search:
-# bt and cp agree to 2e-9 of the largest wall pressure, below the study's noise floor).
+# bt and cp agree to 2e-9 of the largest wall pressure, below the study's noise floor; the
+# tolerances and when the Jacobian is refreshed, whose differences stay below 1e-3 of the
+# largest after 2 s, README "Performance").
 IGNORED = {"name": None, "description": None, "output": None,
            "geometry": ("mesh_size",),
-           "solver": ("degree", "rtol", "jacobian", "linear", "line_search"),
+           "solver": ("degree", "rtol", "atol", "jacobian", "refresh_ratio", "linear",
+                      "line_search", "max_iterations", "stall_iterations"),
            "time": ("dt", "t_end", "error_estimate")}
 MEASURES = ("segment_normal", "profile")
 

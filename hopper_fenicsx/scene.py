@@ -282,22 +282,27 @@ class TimeSpec:
 JACOBIAN_MODES = ("frozen", "newton", "refresh")
 LINE_SEARCHES = ("auto", "basic", "bt", "l2", "cp")
 TANGENTS = ("consistent", "elastic")  # the Jacobian's stress block
-LINEAR_SOLVERS = ("direct", "krylov")
+LINEAR_SOLVERS = ("direct", "krylov", "amg")
 
 
 @dataclass(frozen=True)
 class SolverSpec:
     degree: int = 2  # velocity: Lagrange P1 or P2
-    # When the Jacobian matrix is assembled (and LU-factored). "newton" (the default): every
-    # iteration, the exact derivative of the residual, which converges quadratically and
-    # completes every scene of the robustness suite (README "Solver modes"). "frozen": once
-    # per step, at the step's first iterate (the paper's quasi-Newton, eq. 28). "refresh":
-    # kept across steps, reassembled when an iteration contracts by less than refresh_ratio.
-    jacobian: str = "newton"
+    # When the Jacobian matrix is assembled (and LU-factored). "refresh" (the default):
+    # kept across iterations and steps while each iteration on it contracts the residual
+    # refresh_ratio-fold, reassembled at the iterate otherwise (modified Newton); an attempt
+    # that fails on a kept matrix is made again by Newton, so it completes what Newton does
+    # (README "Performance"). "newton": every iteration, the exact derivative of the
+    # residual. "frozen": once per step, at the step's first iterate (the paper's
+    # quasi-Newton, eq. 28).
+    jacobian: str = "refresh"
     # How an iteration solves for its correction with a frozen or refreshed matrix.
     # "direct": with its LU alone (with jacobian = "frozen", the paper's chord iteration).
     # "krylov": GMRES on the current iterate's exact Jacobian (applied matrix-free),
     # preconditioned by that LU. With jacobian = "newton" the solve is direct either way.
+    # "amg": no LU at all: GMRES on the assembled matrix, preconditioned by PETSc's algebraic
+    # multigrid (GAMG, the rigid-body modes as its near-nullspace), for meshes where the
+    # factorisation's time and memory grow too fast (benchmarks/scaling.py).
     linear: str = "direct"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     # PETSc SNES line search: basic (none), bt, l2, cp, or "auto": bt, except cp on the
@@ -306,13 +311,25 @@ class SolverSpec:
     # maps need (a full Newton step from the stress-free state overshoots the yield and
     # friction switches).
     line_search: str = "auto"
-    refresh_ratio: float = 0.5
+    # Measured on the default discharge's steady flow (t = 2 to 2.1 s, 2 ranks): 0.005,
+    # 0.02, 0.1 and 0.3 took 72.8, 71.4, 89.8 and 104 ms a step, Newton 109 (3.5 iterations
+    # and 3.5 factorisations a step; 0.02: 3.8 and 2.7). A kept matrix does best at a step's
+    # first iteration, which from v^n contracts by 0.1-0.6 with a fresh one too.
+    refresh_ratio: float = 0.02
     max_iterations: int = 200
+    # A step stops as failed (DIVERGED_STALLED) when its residual has not come 10% below
+    # its smallest so far in this many iterations; 0: only max_iterations stops it. Newton
+    # in the gate opening on mesh 0.1 goes up to 6 iterations without such a low and then
+    # converges; failed steps ran to max_iterations (200) before.
+    stall_iterations: int = 30
     rtol: float = 1e-8  # on the residual norm, relative to the step's first residual
-    # On the residual norm, relative to the weight of the fill: a force imbalance of 1e-9 of the
-    # weight, above the rounding floor of the assembled residual (about 2e-11 of the weight in
-    # the default discharge, where iterations beyond it no longer contract).
-    atol: float = 1e-9
+    # On the residual norm, relative to the weight of the fill: a force imbalance of 1e-6 of
+    # the weight. Against 1e-9 (the rounding floor of the assembled residual is about 2e-11)
+    # the default discharge's wall pressures differ by 2e-6 of the largest at 0.05 s and by
+    # 7e-4 at 1.5-2 s (the flow carries the difference on), 70 times below the
+    # work-precision study's temporal error of that run; it saves 0.74 of 4.27 iterations a
+    # step.
+    atol: float = 1e-6
     divergence_factor: float = 1e6  # a residual this many times the first one diverges
     penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
     # Quasi-static Mohr-Coulomb scenes: a dashpot of viscosity step_viscosity * E * dt on
@@ -338,6 +355,7 @@ class SolverSpec:
         _require(0 < self.refresh_ratio < 1, "solver.refresh_ratio",
                  f"must lie in (0, 1), got {self.refresh_ratio}")
         _require(self.max_iterations > 0, "solver.max_iterations", "must be > 0")
+        _require(self.stall_iterations >= 0, "solver.stall_iterations", "must be >= 0")
         _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
         _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")
         _require(self.divergence_factor > 1, "solver.divergence_factor",

@@ -64,8 +64,9 @@ def describe(problem) -> list[str]:
     modes = {"newton": "Newton: the exact Jacobian, assembled and LU-factored (MUMPS) every "
              "iteration", "frozen": "quasi-Newton: the Jacobian assembled and factored once "
              "a step, at its first iterate (the paper's eq. 28)",
-             "refresh": "modified Newton: the Jacobian kept across steps, reassembled when an "
-             f"iteration contracts by less than {spec.refresh_ratio:g}"}
+             "refresh": "modified Newton: the Jacobian and its LU kept across iterations and "
+             f"steps while an iteration contracts the residual {spec.refresh_ratio:g}-fold, "
+             "reassembled otherwise; an attempt failed on a kept one is redone by Newton"}
     from .blas import in_use
     linear_algebra = in_use()
     threads = linear_algebra["threads"]
@@ -74,6 +75,10 @@ def describe(problem) -> list[str]:
              + (f", {threads} thread(s))" if threads else ")")]
     if spec.linear == "krylov" and spec.jacobian != "newton":
         lines.append("GMRES on the exact Jacobian (matrix-free), preconditioned by that LU")
+    if spec.linear == "amg":
+        lines.append(f"no LU: GMRES on the assembled matrix, preconditioned by algebraic "
+                     f"multigrid ({amg_preconditioner()}, the rigid-body modes as "
+                     "near-nullspace); the factorisations counted are its coarsest level's")
     chosen = line_search_for(problem)
     why = "" if spec.line_search != "auto" else (
         " (auto: the dynamic step viscosity's steps)" if chosen == "cp" else " (auto)")
@@ -116,6 +121,21 @@ def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> 
         defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right",
                          "ksp_rtol": 1e-2, "ksp_max_it": 100, "ksp_gmres_restart": 100,
                          "snes_max_linear_solve_fail": spec.max_iterations + 1})
+    if spec.linear == "amg":
+        # GMRES to 1e-6 (an inexact Newton step beyond 200 iterations; SNES's own test
+        # decides). Trilinos ML where this PETSc has it (Debian 12), else GAMG: on the
+        # discharge at mesh 0.1 (5 steps, 28 Newton iterations) ML took 539 GMRES iterations,
+        # GAMG 2885 with its defaults and 1759 with Chebyshev/Jacobi smoothing (the best of
+        # its thresholds, smoothers and graph squaring tried), hypre BoomerAMG 1820 at a
+        # higher cost each.
+        amg = amg_preconditioner()
+        defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right", "ksp_rtol": 1e-6,
+                         "ksp_max_it": 200, "ksp_gmres_restart": 200, "pc_type": amg,
+                         "snes_max_linear_solve_fail": spec.max_iterations + 1})
+        if amg == "gamg":
+            defaults.update({"pc_gamg_reuse_interpolation": "true",
+                             "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi"})
+        del defaults["pc_factor_mat_solver_type"]
     try:
         user = parse_petsc_options(spec.petsc)
     except ValueError as err:
@@ -195,6 +215,7 @@ class StepResult:
     return_map_seconds: float
     norms: tuple = ()  # the residual norm at every iteration, the start's first
     residual_evaluations: int = 0  # each with the return map on its iterate
+    newton_redo: bool = False  # an attempt failed on a kept matrix was made again by Newton
 
     @property
     def last_contraction(self) -> float | None:
@@ -221,7 +242,8 @@ def _combine(a: StepResult, b: StepResult) -> StepResult:
                       assembly_seconds=a.assembly_seconds + b.assembly_seconds,
                       return_map_seconds=a.return_map_seconds + b.return_map_seconds,
                       norms=a.norms + b.norms,
-                      residual_evaluations=a.residual_evaluations + b.residual_evaluations)
+                      residual_evaluations=a.residual_evaluations + b.residual_evaluations,
+                      newton_redo=a.newton_redo or b.newton_redo)
 
 
 class _FactorisationCounter:
@@ -238,6 +260,41 @@ class _FactorisationCounter:
     def count(self) -> int:
         """Factorisations since this counter was made (an earlier solver's do not count)."""
         return self._total() - self._base
+
+
+def amg_preconditioner() -> str:
+    """The algebraic multigrid `solver.linear = "amg"` uses: "ml" where PETSc was built
+    with Trilinos ML, else PETSc's own "gamg"."""
+    return "ml" if PETSc.Sys.hasExternalPackage("ml") else "gamg"
+
+
+def rigid_body_modes(V) -> PETSc.NullSpace:
+    """The plane rigid motions (two translations, the rotation about the origin) as
+    orthonormal vectors of V: what an elasticity-like operator's smallest eigenvectors look
+    like, which GAMG needs to build its coarse spaces."""
+    index_map, bs = V.dofmap.index_map, V.dofmap.index_map_bs
+    owned = index_map.size_local
+    x = V.tabulate_dof_coordinates()[:owned]
+    modes = []
+    for k in range(3):
+        values = np.zeros((owned, bs))
+        if k < 2:
+            values[:, k] = 1.0
+        else:
+            values[:, 0], values[:, 1] = -x[:, 1], x[:, 0]
+        vec = PETSc.Vec().createMPI((owned * bs, PETSc.DECIDE), bsize=bs,
+                                    comm=V.mesh.comm)
+        vec.array[:] = values.ravel()  # a copy: the vector owns its memory
+        modes.append(vec)
+    # Gram-Schmidt: NullSpace wants orthonormal vectors
+    for i, vec in enumerate(modes):
+        for other in modes[:i]:
+            vec.axpy(-vec.dot(other), other)
+        vec.normalize()
+    space = PETSc.NullSpace().create(vectors=modes, comm=V.mesh.comm)
+    for vec in modes:
+        vec.destroy()
+    return space
 
 
 class JacobianAction:
@@ -275,8 +332,9 @@ class StepSolver:
     - "frozen": assembled at the step's initial iterate (v^n, s^n) and reused for all its
       iterations, as eq. (28) does: one assembly and one factorisation per step;
     - "newton": reassembled every iteration;
-    - "refresh": kept across steps and reassembled only when an iteration contracts the
-      residual by less than `solver.refresh_ratio` (modified Newton).
+    - "refresh": kept across iterations and steps and reassembled only when an iteration
+      contracts the residual by less than `solver.refresh_ratio` (modified Newton), or when
+      the step length changed; an attempt that fails on a kept matrix is redone by Newton.
     With `solver.linear = "krylov"` that matrix preconditions GMRES on `JacobianAction`,
     whose tangent follows every iterate: the iteration converges like Newton's while the
     matrix, and so the factorisation, stays frozen.
@@ -297,11 +355,17 @@ class StepSolver:
         # one. A matrix left untouched keeps its PETSc state, so the LU factors are reused.
         self.krylov = spec.linear == "krylov" and spec.jacobian != "newton"
         self.line_search = line_search_for(problem)
-        self.options = _PrefixedOptions(_options(spec, force_scale, self.line_search))
+        values = _options(spec, force_scale, self.line_search)
+        self.options = _PrefixedOptions(values)
+        self.divergence_factor = float(values["snes_divergence_tolerance"])
         prefix = self.options.prefix
 
         self.A = dolfinx.fem.petsc.create_matrix(problem.jacobian_form)
         self.A.setOptionsPrefix(prefix + "jacobian_")
+        self._near_nullspace = None
+        if spec.linear == "amg":
+            self._near_nullspace = rigid_body_modes(problem.ctx.V)
+            self.A.setNearNullSpace(self._near_nullspace)
         self.operator = self.A  # what the Krylov method applies; A preconditions it
         if self.krylov:
             self.operator = PETSc.Mat().createPython(self.A.getSizes(), JacobianAction(problem),
@@ -316,8 +380,13 @@ class StepSolver:
         self.snes.setFromOptions()
         self.snes.getKSP().setFromOptions()
         self.snes.setMonitor(self._record_norm)
+        self.snes.setConvergenceTest(self._converged)
         self._norms: list[float] = []
         self._have_jacobian = False
+        self._assembled_dt = None  # the step length the matrix was assembled for
+        self._newton_only = False  # a kept factorisation's failed attempt is redone by Newton
+        self._stalled = False
+        self._best = (math.inf, 0)  # the step's smallest residual norm so far, and where
         self._predictor = None  # a KSP of its own for the tie predictor, made when needed
         # The forms the callbacks assemble: the problem's, or during a continuation retry
         # the same with the artificial viscosity term (compiled on first use).
@@ -348,12 +417,52 @@ class StepSolver:
     def _record_norm(self, snes, iteration, norm):
         self._norms.append(norm)
 
+    # A reason of PETSc's for the stall test's stop; solve() names it DIVERGED_STALLED.
+    _STALLED = PETSc.SNES.ConvergedReason.DIVERGED_MAX_IT
+
+    def _converged(self, snes, iteration, norms):
+        """PETSc's default test (absolute, relative, divergence, iteration count), plus a
+        stall: no residual 10% below the step's smallest in `solver.stall_iterations`
+        iterations. A step that fails on this problem does so by wandering (the line search
+        finds no descent across a plastic or friction switch, the norm goes up and down for
+        a hundred iterations or more); the retry at dt / 2 starts sooner."""
+        fnorm = norms[2]
+        reasons = PETSc.SNES.ConvergedReason
+        rtol, atol, _, max_it = snes.getTolerances()
+        if iteration == 0:
+            self._first_norm, self._best, self._stalled = fnorm, (fnorm, 0), False
+        if not math.isfinite(fnorm):
+            return reasons.DIVERGED_FNORM_NAN
+        if fnorm < atol:
+            return reasons.CONVERGED_FNORM_ABS
+        if iteration == 0:
+            return reasons.CONVERGED_ITERATING
+        if fnorm <= rtol * self._first_norm:
+            return reasons.CONVERGED_FNORM_RELATIVE
+        if fnorm > self.divergence_factor * self._first_norm:
+            return reasons.DIVERGED_DTOL
+        if fnorm < 0.9 * self._best[0]:
+            self._best = (fnorm, iteration)
+        elif self.spec.stall_iterations and \
+                iteration - self._best[1] >= self.spec.stall_iterations:
+            self._stalled = True
+            return self._STALLED
+        if iteration >= max_it:
+            return reasons.DIVERGED_MAX_IT
+        return reasons.CONVERGED_ITERATING
+
     def _wants_jacobian(self) -> bool:
         mode, norms = self.spec.jacobian, self._norms
-        if mode == "newton" or not self._have_jacobian or self.continuing:
+        if mode == "newton" or self._newton_only or not self._have_jacobian \
+                or self.continuing:
             return True
+        dt = float(self.problem.ctx.dt.value)
+        if abs(self._assembled_dt - dt) > 1e-6 * dt:
+            return True  # the inertia term's 1/dt is in the matrix: another step length
         if mode == "frozen":
             return len(norms) <= 1  # the step's first iteration: at (v^n, s^n)
+        # At a step's first iteration the matrix is the last step's: at its start v^n a
+        # fresh one contracts by no more (0.1-0.6) on the discharge.
         return len(norms) >= 2 and norms[-1] > self.spec.refresh_ratio * norms[-2]
 
     def _jacobian(self, snes, x, A, P):
@@ -376,13 +485,32 @@ class StepSolver:
         P.zeroEntries()
         dolfinx.fem.petsc.assemble_matrix(P, self.jacobian_form, self.problem.bcs)
         P.assemble()
+        self._assembled_dt = float(self.problem.ctx.dt.value)
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start
 
     # --- one step ------------------------------------------------------------------------
     def solve(self, restart: bool = True) -> StepResult:
         """Solve the current step from the problem's predictor (v^n in dynamic scenes, the
-        paper's initial iterate), or with `restart = False` from the last solve's result."""
+        paper's initial iterate), or with `restart = False` from the last solve's result.
+
+        With `solver.jacobian = "refresh"` an attempt that fails while it iterated on a kept
+        factorisation is made again from the same start by Newton (a fresh Jacobian every
+        iteration): a kept matrix can turn a step that Newton solves into a failure (its
+        direction no descent across a switch), never the other way round, so the mode fails
+        only where Newton does. Both attempts count in the step's record."""
+        first = self._attempt(restart)
+        kept = first.iterations > first.jacobian_assemblies
+        if first.converged or self.spec.jacobian != "refresh" or self.continuing or not kept:
+            return first
+        self._newton_only = True
+        try:
+            again = self._attempt(restart=True)
+            return dataclasses.replace(_combine(first, again), newton_redo=True)
+        finally:
+            self._newton_only = False
+
+    def _attempt(self, restart: bool) -> StepResult:
         p = self.problem
         start = timer.perf_counter()
         assemblies, factorisations = self.jacobian_assemblies, self.factorisations.count()
@@ -397,11 +525,14 @@ class StepSolver:
         residual = self.snes.getFunctionNorm()
         finite = math.isfinite(residual) and np.isfinite(self.x.norm())
         ksp_reason = self.snes.getKSP().getConvergedReason()
-        if ksp_reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and self.krylov:
+        if ksp_reason == PETSc.KSP.ConvergedReason.DIVERGED_MAX_IT and (
+                self.krylov or self.spec.linear == "amg"):
             ksp_reason = 0  # an inexact Newton step; SNES's own test decides
         converged = reason > 0 and finite and ksp_reason >= 0
         self._set_iterate(self.x)
         name = _REASONS.get(reason, str(reason))
+        if self._stalled and not converged:
+            name = "DIVERGED_STALLED"
         if not finite:
             name = "NON_FINITE"
         elif ksp_reason < 0:
@@ -564,6 +695,10 @@ class StepSolver:
             self._set_iterate(self.x)
             self._have_jacobian = False  # SNES's first iteration assembles with the branches
 
+    def forget_matrix(self) -> None:
+        """The next iteration assembles and factors the Jacobian, whatever the mode."""
+        self._have_jacobian = False
+
     def unused_user_options(self) -> list[str]:
         """The `solver.petsc` options that no PETSc object of this solver has read (after
         a solve: a misspelt name, or one for a type not in use); [] where PETSc cannot
@@ -612,6 +747,8 @@ class StepSolver:
             self.operator.destroy()
         for obj in (self.snes, self.A, self.b, self.x):
             obj.destroy()
+        if self._near_nullspace is not None:
+            self._near_nullspace.destroy()
         self.options.clear()
 
 
@@ -726,6 +863,7 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
                    "return_map_seconds": result.return_map_seconds,
                    "last_contraction": result.last_contraction,
                    "continuation": int(continuation),
+                   "newton_redo": int(result.newton_redo),
                    "norms": result.norms}
             history.append(row)
             if not result.converged:
@@ -778,6 +916,9 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
             if on_checkpoint is not None and (due or stepper.finished(t) or signal_number
                                               or (every and step % every == 0)):
                 on_checkpoint(loop_state())
+                # A run resumed from here starts without a kept matrix; so does this one,
+                # and both take the same path (a resumed run equals the uninterrupted one).
+                solver.forget_matrix()
             if signal_number and not stepper.finished(t):
                 stop = Interrupted(t, step, signal_number)
                 stop.history = history

@@ -63,22 +63,20 @@ def test_output_contract(discharged):
     assert sorted({r["time"] for r in rows}) == pytest.approx([0.0, 0.1, 0.2, 0.3])
 
 
-def test_newton_bookkeeping_and_quadratic_end(discharged):
-    """The default, full Newton: one assembly and one PETSc-counted factorisation per
-    iteration, and the quadratic end game of the exact Jacobian in 90% of the steps or more
-    (a step that starts within a few hundred times the tolerance ends on the rounding floor)."""
+def test_solver_bookkeeping(discharged):
+    """The default, modified Newton: one PETSc-counted factorisation per assembly, fewer
+    than the iterations (the matrix is kept while iterations contract), and a residual per
+    iteration and at the start."""
     _, result, _, history = discharged
     summary = result.summary
-    assert summary["jacobian_mode"] == "newton"
+    assert summary["jacobian_mode"] == "refresh"
     assert len([h for h in history if h["converged"] == 1]) == summary["steps"] == 75
     for h in history:
-        assert h["jacobian_assemblies"] == h["factorisations"] == h["iterations"]
+        assert h["jacobian_assemblies"] == h["factorisations"] <= h["iterations"]
         # A residual at the start and after each iteration; a line search that backtracks
         # asks for more (the gate opening's first steps).
         assert h["residual_evaluations"] >= h["iterations"] + 1
-    assert summary["jacobian_assemblies"] == summary["factorisations"] == summary["iterations"] \
-        + sum(h["iterations"] for h in history if h["converged"] == 0)
-    assert summary["fast_final_contraction_fraction"] >= 0.9
+    assert summary["jacobian_assemblies"] == summary["factorisations"] < summary["iterations"]
     assert summary["mean_iterations_per_step"] == pytest.approx(
         sum(h["iterations"] for h in history if h["converged"] == 1) / summary["steps"])
 

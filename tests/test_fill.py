@@ -44,13 +44,13 @@ def test_output_contract(filled):
         assert key in result.summary
 
 
-def test_newton_bookkeeping_and_quadratic_end(filled):
-    """The default, full Newton: one assembly and one PETSc-counted factorisation per
-    iteration, and the exact Jacobian's quadratic end game: every step that iterates ends
-    with a contraction of 100 or more."""
+def test_solver_bookkeeping(filled):
+    """The default, modified Newton: one PETSc-counted factorisation per assembly, the
+    matrix kept across iterations and steps (fewer assemblies than iterations), and a fresh
+    one at every iteration of the first step's continuation."""
     _, result, _ = filled
     history = read_csv(result.directory / "history.csv")
-    assert result.summary["jacobian_mode"] == "newton"
+    assert result.summary["jacobian_mode"] == "refresh"
     # The first step starts from rest on unloaded walls: it goes by continuation, with one
     # more assembly for the friction's elastic predictor (solver.StepSolver).
     assert history[0]["continuation"] == 1 and history[0]["iterations"] > 5
@@ -58,13 +58,9 @@ def test_newton_bookkeeping_and_quadratic_end(filled):
     for h in history:
         assert h["factorisations"] == h["jacobian_assemblies"]
         if h is not history[0]:
-            assert h["jacobian_assemblies"] == h["iterations"]
-        # While gravity holds, a step starts within a few times atol of its end (all that
-        # is left is the step viscosity's share of the last ramp step), where the last
-        # contraction says nothing about Newton's rate.
-        if h["iterations"] > 0 and h["time"] <= FILL_END + 1e-9:
-            assert h["last_contraction"] < 1e-2
-    assert result.summary["fast_final_contraction_fraction"] >= 0.75
+            assert h["jacobian_assemblies"] <= h["iterations"]
+    summary = result.summary
+    assert summary["jacobian_assemblies"] < summary["iterations"]
 
 
 def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
@@ -111,7 +107,7 @@ def test_frozen_jacobian_reaches_the_same_wall_pressures(filled, shared_dir, com
     for wall in ("bin_wall", "hopper_wall"):
         (xa, pa), (xb, pb) = (station_pressures(t, wall, FILL_END) for t in (rows, others))
         assert xa == xb
-        assert np.max(np.abs(pa - pb)) < 1e-6 * np.max(np.abs(pa))
+        assert np.max(np.abs(pa - pb)) < 1e-5 * np.max(np.abs(pa))  # atol: 1e-6 W
 
 
 def test_global_equilibrium(filled):
@@ -193,4 +189,5 @@ def test_step_viscosity_leaves_the_filled_state_unchanged(filled, shared_dir, co
                                   for r in (rows, others))
             assert xa == xb
             assert np.max(np.abs(pa - pb)) < 1e-2 * np.max(np.abs(pb))
-    assert result.summary["equilibrium_error"] < 1e-9
+    # The solver's force tolerance (solver.atol, of the weight) is all that is left.
+    assert result.summary["equilibrium_error"] < 10 * load_scene("fill").solver.atol

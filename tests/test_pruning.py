@@ -10,7 +10,10 @@ from hopper_fenicsx import load_scene, run_scene
 
 pytestmark = pytest.mark.parallel
 
-COARSE = ("geometry.mesh_size=0.1", "output.xdmf=false", "output.figures=false")
+# The runs are compared to 1e-8 of the largest wall pressure: solved to 1e-9 of the weight
+# (the default's 1e-6 leaves differences of 4e-8 between two paths to one answer).
+COARSE = ("geometry.mesh_size=0.1", "output.xdmf=false", "output.figures=false",
+          "solver.atol=1e-9")
 # A discharge's gate opening, short: ten steps after its own fill.
 OPENING = ("time.t_end=0.02", "output.times=[0.01]")
 

@@ -41,13 +41,23 @@ def pressures(directory):
     return [r[:4] for r in rows], np.array([r[4] for r in rows])
 
 
-def assert_same_run(directory, reference):
+def assert_same_run(directory, reference, anywhere=False):
+    """The same wall pressures and steps. A run resumed from a checkpoint of the regular
+    ones (output times, checkpoint_every) takes the uninterrupted run's path: that run also
+    drops its kept Jacobian there (solver.simulate), so to rounding. One `anywhere`, from a
+    checkpoint a signal asked for at any step, restarts the matrix the other kept: the same
+    steps and the same answer to the solver's tolerance (1e-6 of the weight)."""
     keys, values = pressures(directory)
     reference_keys, reference_values = pressures(reference)
     assert keys == reference_keys
-    assert np.max(np.abs(values - reference_values)) <= 1e-10 * np.max(np.abs(reference_values))
+    tolerance = 1e-6 if anywhere else 1e-10
+    assert np.max(np.abs(values - reference_values)) <= tolerance * np.max(
+        np.abs(reference_values))
     steps = [(h["time"], h["iterations"]) for h in read_csv(directory / "history.csv")]
-    assert steps == [(h["time"], h["iterations"]) for h in read_csv(reference / "history.csv")]
+    theirs = [(h["time"], h["iterations"]) for h in read_csv(reference / "history.csv")]
+    if anywhere:
+        steps, theirs = [h[0] for h in steps], [h[0] for h in theirs]
+    assert steps == theirs
 
 
 def stop_after_first_checkpoint(out, signal_number, *extra):
@@ -83,7 +93,7 @@ def test_interrupted_run_resumes_to_the_same_result(tmp_path, reference, signal_
     assert not out.exists() and (tmp_path / "run.partial" / "history.csv").exists()
     done = resume(out)
     assert done.returncode == 0, done.stderr
-    assert_same_run(out, reference)
+    assert_same_run(out, reference, anywhere=True)
     assert not (tmp_path / "run.partial").exists()
 
 

@@ -162,7 +162,6 @@ def test_discharge_with_larger_steps(shared_dir, comm, dt, before):
     assert "step_viscosity" in summary["terms"]
     assert summary["mean_iterations_per_step"] < before
     assert summary["retries"] == 0
-    assert summary["fast_final_contraction_fraction"] >= 0.9
     history = [h for h in read_csv(result.directory / "history.csv") if h["converged"] == 1]
     assert history[-1]["discharge_rate"] > 0
     # The outlet's load falls as the gate opens (the lowest 20% of the hopper wall).

@@ -65,12 +65,13 @@ def on_two_ranks(tmp_path_factory, comm):
 def test_atlas_case_on_two_ranks_matches_one(results, on_two_ranks, name):
     """The case under mpirun -n 2 (run.py -n 2): the same outcome and the same checks to
     solver tolerance (measured: equal to 1e-14, the fill's equilibrium error to 1e-7 of
-    itself)."""
+    itself; since the default solves to 1e-6 of the weight and keeps its matrix, 1e-8 of
+    the kinetic energy)."""
     one, two = results[name], on_two_ranks[name]
     assert two.outcome == "completed", (two.outcome, two.message)
     assert two.steps == one.steps and two.retries == one.retries
     for key, value in one.checks.items():
-        tolerance = 1e-3 * abs(value) if key == "equilibrium" else 1e-8 * max(abs(value), 1e-6)
+        tolerance = 1e-3 * abs(value) if key == "equilibrium" else 1e-6 * max(abs(value), 1e-6)
         assert abs(two.checks[key] - value) <= tolerance, key
 
 

@@ -1,0 +1,127 @@
+"""The step solver's choices that change its path, not its answer: the stall test, the kept
+(refreshed) matrix and its redo by Newton, and the multigrid linear solver. Each path must
+reach the wall pressures of full Newton with a direct solve, to the nonlinear tolerance."""
+import numpy as np
+import pytest
+from petsc4py import PETSc
+
+from conftest import station_pressures
+from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.io import read_csv
+from hopper_fenicsx.scene import SolverSpec
+from hopper_fenicsx.solver import StepSolver
+
+COARSE = ["geometry.mesh_size=0.1", "output.times=[]", "output.xdmf=false",
+          "output.figures=false"]
+REASONS = PETSc.SNES.ConvergedReason
+
+
+class _Snes:
+    """What the convergence test reads of a SNES."""
+
+    def getTolerances(self):
+        return 1e-8, 1e-3, 0.0, 200  # rtol, atol, stol, max_it
+
+
+def _stops(norms, stall_iterations=5):
+    """The iteration at which StepSolver's test stops `norms`, and its reason."""
+    solver = StepSolver.__new__(StepSolver)  # the test reads only these
+    solver.spec = SolverSpec(stall_iterations=stall_iterations)
+    solver.divergence_factor = 1e6
+    for iteration, norm in enumerate(norms):
+        reason = solver._converged(_Snes(), iteration, (0.0, 0.0, norm))
+        if reason != REASONS.CONVERGED_ITERATING:
+            return iteration, reason, solver._stalled
+    return None, REASONS.CONVERGED_ITERATING, solver._stalled
+
+
+def test_the_stall_test_stops_a_wandering_step_and_spares_a_slow_one():
+    # Up and down around 1 with no new low 10% below the best (the start: 0.95 and 0.9 are
+    # not): stopped 5 iterations after it, as stalled.
+    assert _stops([1.0, 0.95, 1.2, 0.9, 1.1, 0.99, 0.97, 1.3]) == (5, REASONS.DIVERGED_MAX_IT,
+                                                                   True)
+    # A new low resets the count: 0.8 at iteration 3, stopped at 8.
+    assert _stops([1.0, 0.95, 1.2, 0.8, 1.1, 0.99, 0.97, 0.9, 1.3, 0.1])[0] == 8
+    # A slow but steady decrease (0.85 an iteration, 60 iterations) is never a stall: it
+    # reaches the absolute tolerance.
+    slow = [0.85 ** k for k in range(60)]
+    iteration, reason, stalled = _stops(slow)
+    assert reason == REASONS.CONVERGED_FNORM_ABS and not stalled
+    assert slow[iteration] < 1e-3 <= slow[iteration - 1]
+    # Without the test the wandering sequence runs on.
+    assert _stops([1.0, 0.95, 1.2, 0.9, 1.1, 0.99, 0.97, 1.3], 0)[0] is None
+    # The default's tests stay PETSc's: relative, divergence.
+    assert _stops([1e6, 1e3, 5e-3])[1] == REASONS.CONVERGED_FNORM_RELATIVE
+    assert _stops([1.0, 2.0, 2e6])[1] == REASONS.DIVERGED_DTOL
+
+
+def _pressures(result, t):
+    rows = read_csv(result.directory / "wall_pressure.csv")
+    return {wall: station_pressures(rows, wall, t) for wall in ("bin_wall", "hopper_wall")}
+
+
+@pytest.fixture(scope="module")
+def newton(shared_dir, comm):
+    scene = load_scene("discharge", COARSE + ["time.t_end=0.04", "solver.jacobian=newton"])
+    return run_scene(scene, shared_dir / "newton", comm, quiet=True)
+
+
+def _assert_same_pressures(a, b, t, tolerance):
+    pa, pb = _pressures(a, t), _pressures(b, t)
+    for wall in pa:
+        (xa, va), (xb, vb) = pa[wall], pb[wall]
+        assert xa == xb
+        assert np.abs(va - vb).max() < tolerance * np.abs(vb).max(), wall
+
+
+@pytest.mark.parallel
+def test_a_kept_matrix_that_fails_is_redone_by_newton(newton, shared_dir, comm):
+    """A matrix kept while iterations contract by 0.99 (a chord iteration on the last
+    refreshed matrix) stalls in the gate opening (a stall here: 8 iterations without a new
+    low); each such attempt is made again by Newton from the step's start before any
+    shorter step is tried, and the run ends where Newton's does."""
+    scene = load_scene("discharge", COARSE + ["time.t_end=0.04", "solver.refresh_ratio=0.99",
+                                              "solver.stall_iterations=8"])
+    result = run_scene(scene, shared_dir / "kept", comm, quiet=True)
+    history = read_csv(result.directory / "history.csv")
+    redone = [h for h in history if h["newton_redo"] == 1]
+    assert redone, "no attempt failed on the kept matrix"
+    for h in redone:
+        assert h["iterations"] > h["jacobian_assemblies"]  # the kept matrix's iterations
+    # A step given up (then halved) was one that Newton failed too.
+    assert all(h["newton_redo"] == 1 for h in history if h["converged"] == 0)
+    assert max(h["time"] for h in history) == pytest.approx(0.04)
+    _assert_same_pressures(result, newton, 0.04, 1e-5)
+
+
+@pytest.mark.parallel
+def test_the_default_keeps_its_matrix_and_reaches_newtons_pressures(newton, shared_dir,
+                                                                    comm):
+    scene = load_scene("discharge", COARSE + ["time.t_end=0.04"])
+    assert scene.solver.jacobian == "refresh"
+    result = run_scene(scene, shared_dir / "default", comm, quiet=True)
+    summary = result.summary
+    assert summary["retries"] == 0 and summary["steps"] == newton.summary["steps"]
+    # A tenth fewer factorisations than Newton at least (measured: 90 against 106 here,
+    # 2.66 against 4.27 a step on the default mesh), for no more than one iteration a step
+    # more.
+    assert summary["factorisations"] <= 0.9 * newton.summary["factorisations"]
+    assert summary["iterations"] <= newton.summary["iterations"] + summary["steps"]
+    assert summary["jacobian_assemblies"] == summary["factorisations"]
+    _assert_same_pressures(result, newton, 0.04, 1e-5)
+
+
+@pytest.mark.parallel
+def test_multigrid_reaches_the_direct_solves_pressures(newton, shared_dir, comm):
+    """solver.linear = "amg": GMRES with algebraic multigrid (ML or GAMG) instead of LU, in
+    Newton's iteration: the same Newton iterations, the same wall pressures."""
+    scene = load_scene("discharge", COARSE + ["time.t_end=0.01", "solver.jacobian=newton",
+                                              "solver.linear=amg"])
+    result = run_scene(scene, shared_dir / "amg", comm, quiet=True)
+    history = read_csv(result.directory / "history.csv")
+    reference = read_csv(newton.directory / "history.csv")[:len(history)]
+    assert [h["iterations"] for h in history] == [h["iterations"] for h in reference]
+    assert all(h["linear_iterations"] > h["iterations"] for h in history)
+    short = load_scene("discharge", COARSE + ["time.t_end=0.01", "solver.jacobian=newton"])
+    direct = run_scene(short, shared_dir / "direct", comm, quiet=True)
+    _assert_same_pressures(result, direct, 0.01, 1e-5)
