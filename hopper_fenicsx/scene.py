@@ -640,8 +640,10 @@ def builtin_scenes() -> list[str]:
 
 
 def scene_file(name_or_path: str) -> Path:
+    """The scene file a name or path means: a file of that path, else a built-in scene. A
+    folder of that name (the output of `run.py discharge -o discharge`) is not a scene."""
     path = Path(name_or_path)
-    if path.suffix == ".toml" or path.exists():
+    if path.suffix == ".toml" or path.is_file():
         if not path.exists():
             raise SceneError("scene", f"no scene file {path}")
         return path

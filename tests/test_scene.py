@@ -87,3 +87,16 @@ def test_python_api_builds_scenes_without_files():
     with pytest.raises(SceneError) as err:
         scene.replace(boundaries={**scene.boundaries, "bin_wall": Friction(mu_w=-1)})
     assert err.value.field == "boundaries.bin_wall.mu_w"
+
+
+def test_a_folder_named_like_a_scene_does_not_hide_it(tmp_path, monkeypatch):
+    """`run.py discharge -o discharge` leaves a folder called discharge (and one called
+    fill, for the preceding scene's name) in the working directory: the next run of the
+    built-in scene still finds it, not the folder."""
+    for name in ("fill", "discharge"):
+        (tmp_path / name).mkdir()
+    monkeypatch.chdir(tmp_path)
+    assert load_scene("discharge").name == "discharge"
+    assert load_scene("fill").name == "fill"
+    with pytest.raises(SceneError, match="no scene file"):
+        load_scene("fill.toml")
