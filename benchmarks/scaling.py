@@ -6,10 +6,12 @@
 Each case (mesh size, `solver.linear`, ranks) runs in a process group of its own, started
 with mpirun, so that its peak memory is its own: the default discharge (its fill first) for
 `--steps` steps of the scene's dt, without output files. It prints one row per case (dofs,
-iterations and linear iterations a step, retries, the mean step of the time loop, the peak
-resident memory summed over the ranks) and then, per linear solver and rank count, the
-exponents of a least-squares fit of time and memory against dofs (time ~ dofs^a), and the
-speedup of the most ranks over one where both ran.
+iterations and linear iterations a step, retries, the mean step of the time loop, the loop's
+time per Newton iteration, failed attempts' included, which takes the gate opening's varying
+iteration counts out of the comparison, and the peak resident memory summed over the ranks)
+and then, per linear solver and rank count, the exponents of a least-squares fit of time
+and memory against dofs (time ~ dofs^a), and the speedup of the most ranks over one where
+both ran.
 
 "direct" is MUMPS's LU of every Newton iteration's Jacobian; "amg" is GMRES preconditioned by
 GAMG with the rigid-body modes as near-nullspace (solver.linear = "amg").
@@ -54,6 +56,8 @@ def run_case(h: float, linear: str, steps: int, overrides: list[str]) -> None:
             "linear_iterations": sum(r["linear_iterations"] for r in rows) / len(rows),
             "retries": summary["retries"],
             "step_s": summary["solve_time_s"] / summary["steps"],
+            "iteration_s": summary["solve_time_s"] / max(1, sum(
+                r["iterations"] for r in result.history)),
             "peak_mb": peak_kb / 1024}), flush=True)
         import shutil
         shutil.rmtree(directory, ignore_errors=True)  # made here, above
@@ -84,8 +88,8 @@ def main(argv=None) -> int:
                OMPI_MCA_rmaps_base_oversubscribe="1")
     results = []
     print("| mesh_size | dofs | solver | ranks | it/step | linear it/step | retries "
-          "| step (ms) | peak memory (MB) |")
-    print("|---|---|---|---|---|---|---|---|---|")
+          "| step (ms) | iteration (ms) | peak memory (MB) |")
+    print("|---|---|---|---|---|---|---|---|---|---|")
     for h in [float(x) for x in args.sizes.split(",")]:
         for linear in args.linear.split(","):
             for ranks in [int(r) for r in args.ranks.split(",")]:
@@ -97,26 +101,32 @@ def main(argv=None) -> int:
                 lines = [x for x in done.stdout.splitlines() if x.startswith("{")]
                 if done.returncode or not lines:
                     tail = (done.stderr.strip().splitlines() or ["(no output)"])[-1]
-                    print(f"| {h} | | {linear} | {ranks} | failed: {tail} |||||", flush=True)
+                    print(f"| {h} | | {linear} | {ranks} | failed: {tail} ||||||", flush=True)
                     continue
                 r = json.loads(lines[-1])
                 results.append(r)
                 print(f"| {h} | {r['dofs']} | {linear} | {ranks} | {r['iterations']:.2f} | "
                       f"{r['linear_iterations']:.1f} | {r['retries']} | "
-                      f"{1000 * r['step_s']:.0f} | {r['peak_mb']:.0f} |", flush=True)
+                      f"{1000 * r['step_s']:.0f} | {1000 * r['iteration_s']:.0f} | "
+                      f"{r['peak_mb']:.0f} |", flush=True)
     print()
     for linear in args.linear.split(","):
         for ranks in sorted({r["ranks"] for r in results}):
             case = [r for r in results if r["linear"] == linear and r["ranks"] == ranks]
             dofs = [r["dofs"] for r in case]
-            print(f"{linear}, {ranks} rank(s): time ~ dofs^{fit(dofs, [r['step_s'] for r in case]):.2f}, "
-                  f"memory ~ dofs^{fit(dofs, [r['peak_mb'] for r in case]):.2f}")
+            if not case:
+                continue
+            print(f"{linear}, {ranks} rank(s): step ~ dofs^"
+                  f"{fit(dofs, [r['step_s'] for r in case]):.2f}, iteration ~ dofs^"
+                  f"{fit(dofs, [r['iteration_s'] for r in case]):.2f}, memory ~ dofs^"
+                  f"{fit(dofs, [r['peak_mb'] for r in case]):.2f}")
     for r in results:
         one = [q for q in results if q["ranks"] == 1 and q["h"] == r["h"]
                and q["linear"] == r["linear"]]
         if r["ranks"] > 1 and one:
             print(f"speedup {r['linear']} at {r['dofs']} dofs, {r['ranks']} ranks over 1: "
-                  f"{one[0]['step_s'] / r['step_s']:.2f}")
+                  f"{one[0]['step_s'] / r['step_s']:.2f} a step, "
+                  f"{one[0]['iteration_s'] / r['iteration_s']:.2f} an iteration")
     return 0
 
 
