@@ -1,7 +1,10 @@
 """A discharge step's cost and memory against the number of dofs, LU against multigrid.
 
-    /usr/bin/python3 benchmarks/scaling.py [--sizes 0.05,0.035,0.025,0.0175,0.0125]
-        [--linear direct,amg] [--ranks 2] [--steps 10] [--set KEY=VALUE ...]
+    /usr/bin/python3 benchmarks/scaling.py [--sizes 0.05,0.025,0.0125] [--linear direct]
+        [--ranks 1,2] [--steps 3] [--set KEY=VALUE ...]
+
+(about 15 minutes with the defaults; `--linear direct,amg` adds multigrid, which took over
+8 minutes for one rank at 0.025.)
 
 Each case (mesh size, `solver.linear`, ranks) runs in a process group of its own, started
 with mpirun, so that its peak memory is its own: the default discharge (its fill first) for
@@ -74,10 +77,10 @@ def fit(xs, ys) -> float:
 
 def main(argv=None) -> int:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    parser.add_argument("--sizes", default="0.05,0.035,0.025,0.0175,0.0125")
-    parser.add_argument("--linear", default="direct,amg")
-    parser.add_argument("--ranks", default="2")
-    parser.add_argument("--steps", type=int, default=10)
+    parser.add_argument("--sizes", default="0.05,0.025,0.0125")
+    parser.add_argument("--linear", default="direct")
+    parser.add_argument("--ranks", default="1,2")
+    parser.add_argument("--steps", type=int, default=3)
     parser.add_argument("--set", dest="overrides", action="append", default=[])
     parser.add_argument("--case", nargs=2, metavar=("H", "LINEAR"), help=argparse.SUPPRESS)
     args = parser.parse_args(argv)

@@ -65,8 +65,9 @@ def describe(problem) -> list[str]:
              "iteration", "frozen": "quasi-Newton: the Jacobian assembled and factored once "
              "a step, at its first iterate (the paper's eq. 28)",
              "refresh": "modified Newton: the Jacobian and its LU kept across iterations and "
-             f"steps while an iteration contracts the residual {spec.refresh_ratio:g}-fold, "
-             "reassembled otherwise; an attempt failed on a kept one is redone by Newton"}
+             f"steps while each iteration takes the residual below {spec.refresh_ratio:g} of "
+             "the one before, reassembled otherwise; an attempt failed on a kept one is "
+             "redone by Newton"}
     from .blas import in_use
     linear_algebra = in_use()
     threads = linear_algebra["threads"]
@@ -82,8 +83,10 @@ def describe(problem) -> list[str]:
     chosen = line_search_for(problem)
     why = "" if spec.line_search != "auto" else (
         " (auto: the dynamic step viscosity's steps)" if chosen == "cp" else " (auto)")
+    stall = (f", a stall after {spec.stall_iterations} without a residual 10% below the "
+             "best" if spec.stall_iterations else "")
     lines.append(f"line search {chosen}{why}; rtol {spec.rtol:g}, atol {spec.atol:g} of the "
-                 f"weight, at most {spec.max_iterations} iterations")
+                 f"weight, at most {spec.max_iterations} iterations{stall}")
     lines.append(f"tangent: {spec.tangent}" if problem.material.needs_return_map
                  else "tangent: the elastic stiffness (no return map)")
     if any(hasattr(b, "tie_counts") for b in problem.boundaries):
