@@ -274,7 +274,7 @@ def amg_preconditioner() -> str:
 def rigid_body_modes(V) -> PETSc.NullSpace:
     """The plane rigid motions (two translations, the rotation about the origin) as
     orthonormal vectors of V: what an elasticity-like operator's smallest eigenvectors look
-    like, which GAMG needs to build its coarse spaces."""
+    like, which algebraic multigrid needs to build its coarse spaces."""
     index_map, bs = V.dofmap.index_map, V.dofmap.index_map_bs
     owned = index_map.size_local
     x = V.tabulate_dof_coordinates()[:owned]
@@ -500,8 +500,9 @@ class StepSolver:
         With `solver.jacobian = "refresh"` an attempt that fails while it iterated on a kept
         factorisation is made again from the same start by Newton (a fresh Jacobian every
         iteration): a kept matrix can turn a step that Newton solves into a failure (its
-        direction no descent across a switch), never the other way round, so the mode fails
-        only where Newton does. Both attempts count in the step's record."""
+        direction no descent across a switch), so a step is given up (and retried shorter)
+        only where Newton from the same start fails too. Both attempts count in the step's
+        record (`newton_redo`)."""
         first = self._attempt(restart)
         kept = first.iterations > first.jacobian_assemblies
         if first.converged or self.spec.jacobian != "refresh" or self.continuing or not kept:
