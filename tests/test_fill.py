@@ -161,7 +161,7 @@ def test_walls_are_impermeable(filled):
 def test_filled_state_is_static(filled):
     """Holding full gravity as long again changes no wall pressure by 1% (no creep), and
     the walls' slip velocity falls to 1e-4 of the filling's or less: what the solver's force
-    tolerance (1e-6 of the weight) leaves (measured 8e-6 on Debian 13, less on 12)."""
+    tolerance (1e-6 of the weight) leaves (measured 3e-6 on Debian 12, 8e-6 on 13)."""
     _, _, rows = filled
     for wall_name in ("bin_wall", "hopper_wall"):
         before, after = stations(rows, wall_name, FILL_END), stations(rows, wall_name, HOLD_END)
