@@ -164,6 +164,11 @@ class Problem:
         Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
+        # v^(n-1) and the last step's dt, kept by commit for momentum_rate_vertical (a
+        # scene with inertia only).
+        self._v_before = dolfinx.fem.Function(V) if self.plan.needed("inertia") else None
+        self._momentum_dt = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
+        self._momentum_form = None
         # The step's predictor (set_time), to which the quasi-static step viscosity refers.
         self.v_predicted = None
         if scene.loading.quasi_static and self.plan.keeps("step_viscosity"):
@@ -302,6 +307,23 @@ class Problem:
             out["kinetic_energy"] = self.kinetic_energy()
         return out
 
+    def momentum_rate_vertical(self) -> float:
+        """The fill's rate of vertical momentum in the last committed step (N/m, up
+        positive): the integral of rho ((v^n - v^(n-1)) / dt + grad(v^n) v^n) . e_y, the
+        inertia and convection terms of the residual tested with the constant e_y. The
+        discrete momentum balance of the step is then reactions = weight + this (zero in a
+        quasi-static scene, and before any step)."""
+        if not self.plan.needed("inertia"):
+            return 0.0
+        if self._momentum_form is None:
+            v, rho = self.v_n, self.scene.material.rho
+            acceleration = (v - self._v_before) / self._momentum_dt + ufl.grad(v) * v
+            self._momentum_form = dolfinx.fem.form(rho * acceleration[1] * self.ctx.dx)
+        if float(self._momentum_dt.value) == 0.0:
+            return 0.0
+        return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._momentum_form),
+                                   op=MPI.SUM)
+
     def kinetic_energy(self) -> float:
         """Of the committed velocity, J per metre depth (collective)."""
         if self._kinetic_form is None:
@@ -317,6 +339,9 @@ class Problem:
         self.return_map_seconds += time.perf_counter() - start
         for boundary in self.boundaries:
             boundary.commit()
+        if self.plan.needed("inertia"):  # the step's acceleration, for momentum_rate
+            self._v_before.x.array[:] = self.v_n.x.array
+            self._momentum_dt.value = float(self.ctx.dt.value)
         self.v_n.x.array[:] = self.v.x.array
         self._load_rate = self._pending_load_rate
         self._cfl_per_second = self._measure_cfl_per_second()

@@ -400,6 +400,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
     with problem.committed_state():
         weight = problem.weight()
         reactions = problem.vertical_reactions()
+    momentum_rate = problem.momentum_rate_vertical()
     total = sum(reactions.values())
     converged = [h for h in record.history if h["converged"]]
     summary = {
@@ -412,7 +413,12 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         "jacobian_mode": scene.solver.jacobian, "linear_solver": scene.solver.linear,
         "linear_iterations": sum(h["linear_iterations"] for h in record.history),
         "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
-        "equilibrium_error": abs(total - weight) / weight if weight > 0 else 0.0,
+        # The step's momentum balance: what the boundaries carry is the weight plus the
+        # rate of vertical momentum (a discharge that is still speeding up or slowing
+        # down; zero at rest and in quasi-static scenes).
+        "momentum_rate_vertical": momentum_rate,
+        "equilibrium_error": abs(total - weight - momentum_rate) / weight if weight > 0
+        else 0.0,
         "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
         # What the scene left out and why (pruning.py); with --no-prune, what was kept in
         # at a zero coefficient.

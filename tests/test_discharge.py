@@ -81,6 +81,26 @@ def test_solver_bookkeeping(discharged):
         sum(h["iterations"] for h in history if h["converged"] == 1) / summary["steps"])
 
 
+def test_walls_carry_the_weight_and_the_momentum_rate(discharged, tmp_path, comm):
+    """The discrete momentum balance of a dynamic step, tested with the constant e_y: the
+    walls' vertical reaction is the weight plus the fill's rate of vertical momentum, to
+    the solver's tolerance. In the gate opening (mesh 0.1, the first 0.04 s) the walls
+    carry 1% less than the weight while the fill speeds up, so the balance without the
+    momentum rate would be off by that much (it was printed as the run's equilibrium
+    error: 0.16 on a discharge of mesh 0.04 at 0.3 s)."""
+    scene = load_scene("discharge", ["geometry.mesh_size=0.1", "time.t_end=0.04",
+                                     "output.times=[]", "output.xdmf=false",
+                                     "output.figures=false"])
+    opening = run_scene(scene, tmp_path / "opening", comm, quiet=True).summary
+    settled_run = discharged[1].summary
+    for summary in (opening, settled_run):
+        weight = summary["weight"]
+        imbalance = summary["reaction_vertical"] - weight
+        assert summary["equilibrium_error"] < 1e-8
+        assert imbalance == pytest.approx(summary["momentum_rate_vertical"], abs=1e-8 * weight)
+    assert abs(opening["momentum_rate_vertical"]) > 1e-3 * opening["weight"]
+
+
 def test_frozen_jacobian_reaches_the_same_wall_pressures(discharged, shared_dir, comm):
     """The paper's quasi-Newton (frozen matrix, one assembly and one factorisation per step,
     as the preconditioner of GMRES on the exact action): same steps and the same wall
