@@ -35,6 +35,7 @@ from petsc4py import PETSc
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hopper_fenicsx import load_scene, run_scene  # noqa: E402
+from hopper_fenicsx.solver import direct_lu  # noqa: E402
 
 
 def timed(comm, action, repeats: int = 5) -> float:
@@ -71,9 +72,8 @@ def floor_parts(problem) -> dict:
     ksp = PETSc.KSP().create(comm)
     ksp.setOptionsPrefix("step_cost_")
     ksp.setType("preonly")
-    ksp.getPC().setType("lu")
-    ksp.getPC().setFactorSolverType("mumps")
     ksp.setOperators(A)
+    direct_lu(ksp.getPC())  # the step solver's LU and its options
     ksp.setUp()  # the symbolic analysis, once, as the solver's first step does
     x = b.duplicate()
 

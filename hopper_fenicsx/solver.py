@@ -74,6 +74,9 @@ def describe(problem) -> list[str]:
     lines = [f"SNES newtonls, {modes[spec.jacobian]}",
              f"BLAS: {linear_algebra['kind']} ({linear_algebra['blas']}"
              + (f", {threads} thread(s))" if threads else ")")]
+    if spec.linear != "amg":
+        lines.append("LU: MUMPS, " + ", ".join(f"ICNTL({k}) = {v}" for k, v in
+                                               MUMPS_ICNTL.items()) + " (no scaling)")
     if spec.linear == "krylov" and spec.jacobian != "newton":
         lines.append("GMRES on the exact Jacobian (matrix-free), preconditioned by that LU")
     if spec.linear == "amg":
@@ -103,6 +106,29 @@ def describe(problem) -> list[str]:
     return lines
 
 
+# MUMPS's integer controls for every LU of the project (the step solver's, the tie
+# predictor's, the benchmarks' floor). ICNTL(8) = 0: no row and column scaling before the
+# factorisation. The default (7, simultaneous iterative scaling) takes 15-20% of a numeric
+# factorisation at 9322 dofs on 2 ranks (interleaved, medians of 41: 18.3 against 15.1 ms;
+# 27.7 against 24.7 on one rank; 86 against 73 ms at 36410, 465 against 426 at 143874) and
+# gives nothing back here: the back-solve's residual is the same (1.3e-13 against 1.5e-13
+# of the right-hand side), with no off-diagonal or delayed pivots either way. The matrix's
+# rows are already of one scale (elasticity times dt, the mass over dt, Dirichlet rows
+# identity, which the threshold pivoting takes as they come).
+MUMPS_ICNTL = {8: 0}
+
+
+def direct_lu(pc) -> None:
+    """Make `pc` (its operators set) the project's LU: MUMPS with MUMPS_ICNTL, for a KSP
+    outside the step solver's options database (the tie predictor, the benchmarks)."""
+    pc.setType("lu")
+    pc.setFactorSolverType("mumps")
+    pc.setFactorSetUpSolverType()
+    factor = pc.getFactorMatrix()
+    for key, value in MUMPS_ICNTL.items():
+        factor.setMumpsIcntl(key, value)
+
+
 def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> dict:
     """The SNES/KSP/PC options of a step solver: the spec's defaults, then `solver.petsc`
     (SceneError naming solver.petsc if it does not parse). `line_search`: the resolved
@@ -115,6 +141,7 @@ def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> 
         "snes_atol": spec.atol * force_scale, "snes_stol": 0.0,
         "snes_divergence_tolerance": spec.divergence_factor,
         "ksp_type": "preonly", "pc_type": "lu", "pc_factor_mat_solver_type": "mumps",
+        **{f"mat_mumps_icntl_{k}": v for k, v in MUMPS_ICNTL.items()},
     }
     # With a Jacobian reassembled every iteration the factorisation is the current
     # Jacobian (up to the tangent floor): a Krylov method on top has nothing to add.
@@ -139,6 +166,8 @@ def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> 
             defaults.update({"pc_gamg_reuse_interpolation": "true",
                              "mg_levels_ksp_type": "chebyshev", "mg_levels_pc_type": "jacobi"})
         del defaults["pc_factor_mat_solver_type"]
+        for k in MUMPS_ICNTL:
+            del defaults[f"mat_mumps_icntl_{k}"]
     try:
         user = parse_petsc_options(spec.petsc)
     except ValueError as err:
@@ -501,11 +530,17 @@ class StepSolver:
         factorisation is made again from the same start by Newton (a fresh Jacobian every
         iteration): a kept matrix can turn a step that Newton solves into a failure (its
         direction no descent across a switch), so a step is given up (and retried shorter)
-        only where Newton from the same start fails too. Both attempts count in the step's
-        record (`newton_redo`)."""
+        only where Newton from the same start fails too (unless the attempt was Newton's in
+        all but a few iterations: fewer than REDO_KEPT_SHARE of them on a kept matrix). Both
+        attempts count in the step's record (`newton_redo`)."""
         first = self._attempt(restart)
-        kept = first.iterations > first.jacobian_assemblies
-        if first.converged or self.spec.jacobian != "refresh" or self.continuing or not kept:
+        # Iterations on a kept matrix: the step's first (on the last step's) and those after
+        # a fast contraction. An attempt made almost wholly by fresh matrices is Newton's
+        # already: redoing it doubles its cost for the same path (a creeping fill step at
+        # mesh 0.035 ran 200 iterations, 199 of them fresh, and then 200 again).
+        kept = first.iterations - first.jacobian_assemblies
+        if first.converged or self.spec.jacobian != "refresh" or self.continuing \
+                or kept < self.REDO_KEPT_SHARE * max(first.iterations, 1):
             return first
         self._newton_only = True
         try:
@@ -513,6 +548,10 @@ class StepSolver:
             return dataclasses.replace(_combine(first, again), newton_redo=True)
         finally:
             self._newton_only = False
+
+    # A failed attempt is redone by Newton when at least this share of its iterations ran
+    # on a kept matrix.
+    REDO_KEPT_SHARE = 0.25
 
     def _attempt(self, restart: bool) -> StepResult:
         p = self.problem
@@ -676,8 +715,8 @@ class StepSolver:
             self._predictor = PETSc.KSP().create(self.problem.comm)
             self._predictor.setOptionsPrefix(self.options.prefix + "predictor_")
             self._predictor.setType("preonly")
-            self._predictor.getPC().setType("lu")
-            self._predictor.getPC().setFactorSolverType("mumps")
+            self._predictor.setOperators(self.A)
+            direct_lu(self._predictor.getPC())
         residual, correction = self.b.duplicate(), self.x.duplicate()
         try:
             self._residual(self.snes, self.x, residual)
