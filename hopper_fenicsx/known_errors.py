@@ -24,7 +24,7 @@ KNOWN = Path(__file__).parent / "data" / "known_errors"
 IGNORED = {"name": None, "description": None, "output": None,
            "geometry": ("mesh_size",),
            "solver": ("degree", "rtol", "atol", "jacobian", "refresh_ratio", "linear",
-                      "line_search", "max_iterations", "stall_iterations"),
+                      "line_search", "max_iterations", "stall_iterations", "creep_iterations"),
            "time": ("dt", "t_end", "error_estimate")}
 MEASURES = ("segment_normal", "profile")
 

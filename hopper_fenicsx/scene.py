@@ -322,6 +322,14 @@ class SolverSpec:
     # in the gate opening on mesh 0.1 goes up to 6 iterations without such a low and then
     # converges; failed steps ran to max_iterations (200) before.
     stall_iterations: int = 30
+    # A dynamic step outside continuation also stops (DIVERGED_STALLED) when its smallest
+    # residual has not halved in this many iterations: it creeps (the line search takes a
+    # few percent an iteration across the plastic switches), and the same step at dt / 2
+    # converges in 6-8. Measured on the discharge's gate opening at mesh 0.0125 to
+    # t = 0.04 s: 349 iterations (with the step controller's backoff) against 649. 0: off.
+    # Quasi-static steps are left to stall_iterations: their retry is a continuation, and a
+    # creeping fill step is cheaper than that.
+    creep_iterations: int = 30
     rtol: float = 1e-8  # on the residual norm, relative to the step's first residual
     # On the residual norm, relative to the weight of the fill: a force imbalance of 1e-6 of
     # the weight. Against 1e-9 (the rounding floor of the assembled residual is about 2e-11)
@@ -356,6 +364,7 @@ class SolverSpec:
                  f"must lie in (0, 1), got {self.refresh_ratio}")
         _require(self.max_iterations > 0, "solver.max_iterations", "must be > 0")
         _require(self.stall_iterations >= 0, "solver.stall_iterations", "must be >= 0")
+        _require(self.creep_iterations >= 0, "solver.creep_iterations", "must be >= 0")
         _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
         _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")
         _require(self.divergence_factor > 1, "solver.divergence_factor",

@@ -88,6 +88,8 @@ def describe(problem) -> list[str]:
         " (auto: the dynamic step viscosity's steps)" if chosen == "cp" else " (auto)")
     stall = (f", a stall after {spec.stall_iterations} without a residual 10% below the "
              "best" if spec.stall_iterations else "")
+    if spec.creep_iterations and not scene.loading.quasi_static:
+        stall += f" or {spec.creep_iterations} without halving it"
     lines.append(f"line search {chosen}{why}; rtol {spec.rtol:g}, atol {spec.atol:g} of the "
                  f"weight, at most {spec.max_iterations} iterations{stall}")
     lines.append(f"tangent: {spec.tangent}" if problem.material.needs_return_map
@@ -419,6 +421,8 @@ class StepSolver:
         self._newton_only = False  # a kept factorisation's failed attempt is redone by Newton
         self._stalled = False
         self._best = (math.inf, 0)  # the step's smallest residual norm so far, and where
+        self._lowest: list[float] = []
+        self.dynamic = not problem.scene.loading.quasi_static  # creep_iterations applies
         self._predictor = None  # a KSP of its own for the tie predictor, made when needed
         # The forms the callbacks assemble: the problem's, or during a continuation retry
         # the same with the artificial viscosity term (compiled on first use).
@@ -455,14 +459,17 @@ class StepSolver:
     def _converged(self, snes, iteration, norms):
         """PETSc's default test (absolute, relative, divergence, iteration count), plus a
         stall: no residual 10% below the step's smallest in `solver.stall_iterations`
-        iterations. A step that fails on this problem does so by wandering (the line search
-        finds no descent across a plastic or friction switch, the norm goes up and down for
-        a hundred iterations or more); the retry at dt / 2 starts sooner."""
+        iterations, or in a dynamic step outside continuation the smallest not halved in
+        `solver.creep_iterations`. A step that fails on this problem does so by wandering
+        (the line search finds no descent across a plastic or friction switch, the norm
+        goes up and down for a hundred iterations or more) or by creeping (a few percent an
+        iteration); the retry at dt / 2 starts sooner."""
         fnorm = norms[2]
         reasons = PETSc.SNES.ConvergedReason
         rtol, atol, _, max_it = snes.getTolerances()
         if iteration == 0:
             self._first_norm, self._best, self._stalled = fnorm, (fnorm, 0), False
+            self._lowest = [fnorm]  # the smallest residual up to each iteration
         if not math.isfinite(fnorm):
             return reasons.DIVERGED_FNORM_NAN
         if fnorm < atol:
@@ -473,6 +480,12 @@ class StepSolver:
             return reasons.CONVERGED_FNORM_RELATIVE
         if fnorm > self.divergence_factor * self._first_norm:
             return reasons.DIVERGED_DTOL
+        self._lowest.append(min(fnorm, self._lowest[-1]) if self._lowest else fnorm)
+        creep = self.spec.creep_iterations
+        if creep and self.dynamic and not self.continuing and len(self._lowest) > creep \
+                and self._lowest[-1] > 0.5 * self._lowest[-1 - creep]:
+            self._stalled = True
+            return self._STALLED
         if fnorm < 0.9 * self._best[0]:
             self._best = (fnorm, iteration)
         elif self.spec.stall_iterations and \
@@ -797,7 +810,8 @@ class StepSolver:
 
 class TimeStepper:
     """Step sizes: the scene's dt, landing on output times, halved after a failed step
-    (down to `time.dt_min`), doubled back after `time.grow_after` good steps, and capped by
+    (down to `time.dt_min`), doubled back after `time.grow_after` good steps (twice as many
+    after each doubling that failed at once, until the full dt holds again), and capped by
     the stress convection's Courant number if `time.max_cfl` is set."""
 
     def __init__(self, spec, output_times):
@@ -805,6 +819,8 @@ class TimeStepper:
         self.dt = spec.dt
         self.targets = sorted(t for t in output_times if 0 < t < spec.t_end) + [spec.t_end]
         self.good_steps = 0
+        self.wait = spec.grow_after  # good steps at a reduced dt before it doubles
+        self.just_grew = False  # dt doubled for the step now being made
 
     def finished(self, t: float) -> bool:
         return t >= self.spec.t_end - 1e-9 * self.spec.dt
@@ -821,11 +837,20 @@ class TimeStepper:
 
     def accepted(self) -> None:
         self.good_steps += 1
-        if self.dt < self.spec.dt and self.good_steps >= self.spec.grow_after:
+        self.just_grew = False
+        if self.dt < self.spec.dt and self.good_steps >= self.wait:
             self.dt, self.good_steps = min(self.spec.dt, 2 * self.dt), 0
+            self.just_grew = True
+        elif self.dt >= self.spec.dt and self.good_steps >= self.spec.grow_after:
+            self.wait = self.spec.grow_after  # the full dt holds again
 
     def rejected(self, dt: float) -> bool:
-        """Halve; False if dt was already at the floor."""
+        """Halve; False if dt was already at the floor. A step that fails right after dt
+        doubled back doubles the wait before the next doubling (a gate opening at mesh
+        0.0125 failed at dt every 4 steps at dt / 2, 17 s an attempt)."""
+        if self.just_grew:
+            self.wait *= 2
+        self.just_grew = False
         self.good_steps = 0
         if dt <= self.spec.dt_floor * (1 + 1e-9):
             return False
@@ -879,11 +904,14 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
         history = [dict(row, norms=tuple(row["norms"])) for row in resume["history"]]
         t, step, retries = resume["t"], resume["step"], resume["retries"]
         stepper.dt, stepper.good_steps = resume["dt"], resume["good_steps"]
+        stepper.wait = resume.get("grow_wait", stepper.wait)
+        stepper.just_grew = resume.get("just_grew", False)
         pending_outputs = [x for x in pending_outputs if x > t + 1e-9 * stepper.dt]
 
     def loop_state() -> dict:
         return {"t": t, "step": step, "retries": retries, "dt": stepper.dt,
-                "good_steps": stepper.good_steps,
+                "good_steps": stepper.good_steps, "grow_wait": stepper.wait,
+                "just_grew": stepper.just_grew,
                 "history": [dict(row, norms=list(row["norms"])) for row in history]}
 
     try:

@@ -23,11 +23,13 @@ class _Snes:
         return 1e-8, 1e-3, 0.0, 200  # rtol, atol, stol, max_it
 
 
-def _stops(norms, stall_iterations=5):
+def _stops(norms, stall_iterations=5, creep_iterations=0, dynamic=True):
     """The iteration at which StepSolver's test stops `norms`, and its reason."""
     solver = StepSolver.__new__(StepSolver)  # the test reads only these
-    solver.spec = SolverSpec(stall_iterations=stall_iterations)
+    solver.spec = SolverSpec(stall_iterations=stall_iterations,
+                             creep_iterations=creep_iterations)
     solver.divergence_factor = 1e6
+    solver.dynamic, solver.continuing = dynamic, False
     for iteration, norm in enumerate(norms):
         reason = solver._converged(_Snes(), iteration, (0.0, 0.0, norm))
         if reason != REASONS.CONVERGED_ITERATING:
@@ -53,6 +55,26 @@ def test_the_stall_test_stops_a_wandering_step_and_spares_a_slow_one():
     # The default's tests stay PETSc's: relative, divergence.
     assert _stops([1e6, 1e3, 5e-3])[1] == REASONS.CONVERGED_FNORM_RELATIVE
     assert _stops([1.0, 2.0, 2e6])[1] == REASONS.DIVERGED_DTOL
+
+
+def test_the_creep_test_stops_a_creeping_dynamic_step_only():
+    # 2% an iteration: a new low every few iterations (no stall), but the lowest residual
+    # does not halve in 30 (0.98^30 = 0.55): stopped at iteration 30, as stalled.
+    creeping = [0.98 ** k for k in range(200)]
+    assert _stops(creeping, 30, 30) == (30, REASONS.DIVERGED_MAX_IT, True)
+    assert _stops(creeping, 30, 0)[0] is None  # off: it runs on
+    assert _stops(creeping, 30, 30, dynamic=False)[0] is None  # quasi-static: left alone
+    # 4% an iteration halves in 17: never stopped; it reaches the absolute tolerance.
+    steady = [0.96 ** k for k in range(200)]
+    iteration, reason, stalled = _stops(steady, 30, 30)
+    assert reason == REASONS.CONVERGED_FNORM_ABS and not stalled
+    # The default discharge's slowest step at mesh 0.1 (dt = 0.002, t = 0.012 s, measured):
+    # 39 iterations, the lowest halving in 21-29 of them along the way; it converges.
+    step = [342, 312, 279, 251, 226, 203, 183, 165, 148, 133, 132, 131, 129, 128, 127, 126,
+            126, 126, 114, 113, 102, 91.7, 90.8, 89.9, 89.0, 88.1, 87.2, 86.4, 86.3, 86.2,
+            77.6, 69.8, 64.0, 61.6, 46.0, 38.8, 34.3, 30.8, 0.136, 9.67e-4]
+    assert _stops(step, 30, 30)[1] == REASONS.CONVERGED_FNORM_ABS
+    assert _stops(step, 30, 20)[2]  # a 20-iteration window would have stopped it
 
 
 def _pressures(result, t):
