@@ -325,11 +325,12 @@ class SolverSpec:
     # A dynamic step outside continuation also stops (DIVERGED_STALLED) when its smallest
     # residual has not halved in this many iterations: it creeps (the line search takes a
     # few percent an iteration across the plastic switches), and the same step at dt / 2
-    # converges in 6-8. Measured on the discharge's gate opening at mesh 0.0125 to
-    # t = 0.04 s: 349 iterations (with the step controller's backoff) against 649. 0: off.
-    # Quasi-static steps are left to stall_iterations: their retry is a continuation, and a
-    # creeping fill step is cheaper than that.
-    creep_iterations: int = 30
+    # converges in 6-8. The discharge's gate opening (2 ranks, step_cost.py), to 0.04 s at
+    # mesh 0.0125: 8.7 s a step with 50, 12.2 s with 30, 11.8 s without; to 0.1 s at
+    # 0.025: 624 ms a step with none and 782 with 30, whose two retries stopped steps that
+    # converge within 45 iterations. 0: off. Quasi-static steps are left to
+    # stall_iterations: their retry is a continuation, dearer than a creeping fill step.
+    creep_iterations: int = 50
     rtol: float = 1e-8  # on the residual norm, relative to the step's first residual
     # On the residual norm, relative to the weight of the fill: a force imbalance of 1e-6 of
     # the weight. Against 1e-9 (the rounding floor of the assembled residual is about 2e-11)

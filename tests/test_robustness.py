@@ -70,10 +70,11 @@ def test_fill_and_first_discharge_steps_on_finer_meshes(shared_dir, comm, mesh_s
     history = [h for h in read_csv(result.directory / "history.csv") if h["converged"] == 1]
     assert history[-1]["time"] == pytest.approx(0.002 * steps)
     # At the scene's dt, or with (at most) one step halved: the gate opening's second step
-    # creeps at 0.025 (45 iterations at dt, on 2 ranks; the creep test stops it at 31 and
-    # dt / 2 takes 11 and 6). Which steps creep varies from run to run on 2 ranks: MUMPS's
-    # parallel factorisation schedules its fronts at run time, and the gate opening's first
-    # iteration amplifies its rounding (4.07e2 to 4.26e2 after one iteration, four runs).
+    # creeps at 0.025 (45 iterations at dt on 2 ranks, which a creep test of 30 iterations
+    # stopped; the default's 50 lets it converge). How long it creeps varies from run to
+    # run on 2 ranks: MUMPS's parallel factorisation schedules its fronts at run time, and
+    # the gate opening's first iteration amplifies its rounding (4.07e2 to 4.26e2 after
+    # one iteration, four runs).
     assert result.summary["retries"] <= 1
     rates = [h["discharge_rate"] for h in history]
     assert 0 < rates[0] < rates[-1]  # the gate is open and the flow accelerates
