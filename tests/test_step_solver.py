@@ -8,8 +8,8 @@ from petsc4py import PETSc
 from conftest import station_pressures
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.io import read_csv
-from hopper_fenicsx.scene import SolverSpec
-from hopper_fenicsx.solver import StepSolver
+from hopper_fenicsx.scene import SolverSpec, TimeSpec
+from hopper_fenicsx.solver import StepSolver, TimeStepper
 
 COARSE = ["geometry.mesh_size=0.1", "output.times=[]", "output.xdmf=false",
           "output.figures=false"]
@@ -75,6 +75,42 @@ def test_the_creep_test_stops_a_creeping_dynamic_step_only():
             77.6, 69.8, 64.0, 61.6, 46.0, 38.8, 34.3, 30.8, 0.136, 9.67e-4]
     assert _stops(step, 30, 30)[1] == REASONS.CONVERGED_FNORM_ABS
     assert _stops(step, 30, 20)[2]  # a 20-iteration window would have stopped it
+
+
+def test_a_doubling_that_fails_at_once_doubles_the_wait():
+    """The step controller: halved on failure, doubled back after grow_after (4) good
+    steps; a failure right after a doubling makes the next wait 8, then 16, and a full dt
+    that holds for 4 steps brings the wait back to 4."""
+    stepper = TimeStepper(TimeSpec(dt=0.002, t_end=1.0), [])
+
+    def good(n):
+        for _ in range(n):
+            stepper.accepted()
+
+    assert stepper.rejected(0.002) and stepper.dt == 0.001
+    good(3)
+    assert stepper.dt == 0.001
+    good(1)
+    assert stepper.dt == 0.002  # doubled after 4
+    assert stepper.rejected(0.002) and stepper.dt == 0.001  # failed at once: wait 8
+    good(7)
+    assert stepper.dt == 0.001
+    good(1)
+    assert stepper.dt == 0.002
+    assert stepper.rejected(0.002)  # again at once: wait 16
+    good(15)
+    assert stepper.dt == 0.001
+    good(1)
+    assert stepper.dt == 0.002
+    good(4)  # the full dt holds: the wait is 4 again
+    assert stepper.rejected(0.002) and stepper.dt == 0.001
+    good(4)
+    assert stepper.dt == 0.002
+    # A failure later than the doubled step's own is not a failed doubling.
+    good(1)
+    assert stepper.rejected(0.002)
+    good(4)
+    assert stepper.dt == 0.002
 
 
 def _pressures(result, t):
