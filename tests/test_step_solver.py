@@ -1,5 +1,6 @@
-"""The step solver's choices that change its path, not its answer: the stall test, the kept
-(refreshed) matrix and its redo by Newton, and the multigrid linear solver. Each path must
+"""The step solver's choices that change its path, not its answer: the stall and creep
+tests, the step controller's backoff, the kept (refreshed) matrix and its redo by Newton, and
+the multigrid linear solver. Each path must
 reach the wall pressures of full Newton with a direct solve, to the nonlinear tolerance."""
 import numpy as np
 import pytest
