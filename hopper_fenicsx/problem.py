@@ -313,14 +313,17 @@ class Problem:
         inertia and convection terms of the residual tested with the constant e_y. The
         discrete momentum balance of the step is then reactions = weight + this (zero in a
         quasi-static scene, and before any step)."""
-        if not self.plan.needed("inertia"):
+        if self._v_before is None or float(self._momentum_dt.value) == 0.0:
             return 0.0
         if self._momentum_form is None:
-            v, rho = self.v_n, self.scene.material.rho
-            acceleration = (v - self._v_before) / self._momentum_dt + ufl.grad(v) * v
-            self._momentum_form = dolfinx.fem.form(rho * acceleration[1] * self.ctx.dx)
-        if float(self._momentum_dt.value) == 0.0:
-            return 0.0
+            # The residual's own terms, at the committed step: e_y for the test function,
+            # v^n for the iterate, v^(n-1) for v^n.
+            ctx = self.ctx
+            e_y = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType((0.0, 1.0)))
+            terms = self.terms["inertia"] + self.terms["momentum_convection"]
+            self._momentum_form = dolfinx.fem.form(ufl.replace(terms, {
+                ctx.w: e_y, ctx.v: self.v_n, ctx.v_n: self._v_before,
+                ctx.inverse_dt: 1.0 / self._momentum_dt}))
         return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._momentum_form),
                                    op=MPI.SUM)
 
@@ -339,7 +342,7 @@ class Problem:
         self.return_map_seconds += time.perf_counter() - start
         for boundary in self.boundaries:
             boundary.commit()
-        if self.plan.needed("inertia"):  # the step's acceleration, for momentum_rate
+        if self._v_before is not None:  # the step's acceleration, for momentum_rate
             self._v_before.x.array[:] = self.v_n.x.array
             self._momentum_dt.value = float(self.ctx.dt.value)
         self.v_n.x.array[:] = self.v.x.array
