@@ -51,10 +51,14 @@ def command(ranks: int, rest: list[str], script: str) -> list[str]:
     if mpirun is None:
         raise FileNotFoundError("-n: mpirun is not on PATH (Debian: openmpi-bin)")
     extra = ["--oversubscribe"] if ranks > (os.cpu_count() or 1) else []
-    # The ranks share this machine, so shared memory carries their messages. Without TCP:
-    # in a fresh Debian 13 VM, OpenMPI 5's TCP transport warned at start-up that it found
-    # no pairing between the VM's interfaces, three lines above the run's own.
-    transport = ["--mca", "btl", "^tcp"]
+    # The ranks share this machine, so shared memory carries their messages, and nothing
+    # else is opened. Not TCP: in a fresh Debian 13 VM, OpenMPI 5's TCP transport warned at
+    # start-up that it found no pairing between the VM's interfaces. Not libfabric (ofi),
+    # which "^tcp" still let in: its progress engine polls with system calls, 3-5 s of
+    # system time on a 0.3 s discharge (under 1 s with shared memory only), and the ranks
+    # wait for it. "vader" is OpenMPI 4.1's name for the shared-memory transport; 5 (Debian
+    # 13) calls it "sm" and still takes "vader".
+    transport = ["--mca", "btl", "self,vader"]
     return [mpirun, "-n", str(ranks), *transport, *extra, sys.executable, script, *rest]
 
 
