@@ -104,10 +104,10 @@ def test_walls_carry_the_weight_and_the_momentum_rate(discharged, tmp_path, comm
 def test_frozen_jacobian_reaches_the_same_wall_pressures(discharged, shared_dir, comm):
     """The paper's quasi-Newton (frozen matrix, one assembly and one factorisation per step,
     as the preconditioner of GMRES on the exact action): same steps and the same wall
-    pressures as Newton to the nonlinear tolerance. Both solve to 1e-6 of the weight, which
-    leaves the pressures 1.1e-5 of the largest apart at most (measured on a fresh Debian 12
-    under mpirun -n 2, where MUMPS's run-time scheduling makes each run's rounding its own):
-    bound 2e-5."""
+    pressures as Newton to the nonlinear tolerance. Both solve to solver.atol of the weight:
+    at 1e-6 that left the pressures 1.1e-5 of the largest apart at most (measured on a fresh
+    Debian 12 under mpirun -n 2, where MUMPS's run-time scheduling makes each run's rounding
+    its own), at 1e-5 (the default) 3.8e-5: bound 20 atol."""
     _, _, rows, history = discharged
     frozen = load_scene("discharge", SHORT + ["time.t_end=0.1", "output.times=[]",
                                               "solver.jacobian=frozen", "solver.linear=krylov"])
@@ -121,7 +121,7 @@ def test_frozen_jacobian_reaches_the_same_wall_pressures(discharged, shared_dir,
     for wall in ("bin_wall", "hopper_wall"):
         (xa, pa), (xb, pb) = (station_pressures(t, wall, 0.1) for t in (rows, frozen_rows))
         assert xa == xb
-        assert np.abs(pa - pb).max() < 2e-5 * np.abs(pb).max()
+        assert np.abs(pa - pb).max() < 20 * frozen.solver.atol * np.abs(pb).max()
 
 
 def test_outlet_pressure_falls_after_the_gate_opens(discharged):

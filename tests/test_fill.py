@@ -93,7 +93,9 @@ def test_yielded_zone_is_written_and_lies_at_the_walls(filled, comm):
 def test_frozen_jacobian_reaches_the_same_wall_pressures(filled, shared_dir, comm):
     """The paper's quasi-Newton (the chord iteration of eq. 28, still selectable): one
     assembly and one factorisation per step that iterates, at its start, and the same wall
-    pressures as Newton to the nonlinear tolerance."""
+    pressures as Newton to the nonlinear tolerance: the default's (solver.atol of the weight,
+    against 1e-11 here) leaves them 9.6 atol of the largest apart (measured at atol 1e-5;
+    under 10 at 1e-6): bound 20 atol."""
     _, result, rows = filled
     scene = load_scene("fill", [f"time.t_end={FILL_END}", "output.times=[]",
                                 "solver.jacobian=frozen", "solver.linear=direct",
@@ -107,7 +109,7 @@ def test_frozen_jacobian_reaches_the_same_wall_pressures(filled, shared_dir, com
     for wall in ("bin_wall", "hopper_wall"):
         (xa, pa), (xb, pb) = (station_pressures(t, wall, FILL_END) for t in (rows, others))
         assert xa == xb
-        assert np.max(np.abs(pa - pb)) < 1e-5 * np.max(np.abs(pa))  # atol: 1e-6 W
+        assert np.max(np.abs(pa - pb)) < 20 * load_scene("fill").solver.atol * np.max(np.abs(pa))
 
 
 def test_global_equilibrium(filled):
@@ -161,7 +163,8 @@ def test_walls_are_impermeable(filled):
 def test_filled_state_is_static(filled):
     """Holding full gravity as long again changes no wall pressure by 1% (no creep), and
     the walls' slip velocity falls to 1e-4 of the filling's or less: what the solver's force
-    tolerance (1e-6 of the weight) leaves (measured 3e-6 on Debian 12, 8e-6 on 13)."""
+    tolerance (solver.atol of the weight) leaves (measured 3e-6 on Debian 12, 8e-6 on 13 at
+    atol 1e-6)."""
     _, _, rows = filled
     for wall_name in ("bin_wall", "hopper_wall"):
         before, after = stations(rows, wall_name, FILL_END), stations(rows, wall_name, HOLD_END)

@@ -12,6 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT
+from hopper_fenicsx import load_scene
 from hopper_fenicsx.io import read_csv
 
 SHORT = ["--set=time.t_end=0.08", "--set=output.times=[0.02]", "--set=output.checkpoint_every=4",
@@ -46,11 +47,12 @@ def assert_same_run(directory, reference, anywhere=False):
     ones (output times, checkpoint_every) takes the uninterrupted run's path: that run also
     drops its kept Jacobian there (solver.simulate), so to rounding. One `anywhere`, from a
     checkpoint a signal asked for at any step, restarts the matrix the other kept: the same
-    steps and the same answer to the solver's tolerance (1e-6 of the weight)."""
+    steps and the same answer to the solver's tolerance (solver.atol of the weight: 0.42
+    atol of the largest pressure apart, measured at atol 1e-5)."""
     keys, values = pressures(directory)
     reference_keys, reference_values = pressures(reference)
     assert keys == reference_keys
-    tolerance = 1e-6 if anywhere else 1e-10
+    tolerance = load_scene("discharge").solver.atol if anywhere else 1e-10
     assert np.max(np.abs(values - reference_values)) <= tolerance * np.max(
         np.abs(reference_values))
     steps = [(h["time"], h["iterations"]) for h in read_csv(directory / "history.csv")]
@@ -189,4 +191,6 @@ def test_ctrl_c_on_two_ranks_ends_in_one_line_and_resumes(tmp_path, reference):
     keys, values = pressures(out)
     reference_keys, reference_values = pressures(reference)
     assert keys == reference_keys
-    assert np.max(np.abs(values - reference_values)) < 1e-6 * np.max(np.abs(reference_values))
+    # To the solver's tolerance (measured 0.39 atol of the largest pressure, atol 1e-5).
+    bound = load_scene("discharge").solver.atol
+    assert np.max(np.abs(values - reference_values)) < bound * np.max(np.abs(reference_values))

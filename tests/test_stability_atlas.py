@@ -65,7 +65,7 @@ def on_two_ranks(tmp_path_factory, comm):
 def test_atlas_case_on_two_ranks_matches_one(results, on_two_ranks, name):
     """The case under mpirun -n 2 (run.py -n 2): the same outcome and the same checks to
     solver tolerance (measured: equal to 1e-14, the fill's equilibrium error to 1e-7 of
-    itself; since the default solves to 1e-6 of the weight and keeps its matrix, 1e-8 of
+    itself; since the default solves to solver.atol of the weight and keeps its matrix, 1e-8 of
     the kinetic energy)."""
     one, two = results[name], on_two_ranks[name]
     assert two.outcome == "completed", (two.outcome, two.message)

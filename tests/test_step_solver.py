@@ -125,6 +125,12 @@ def newton(shared_dir, comm):
     return run_scene(scene, shared_dir / "newton", comm, quiet=True)
 
 
+# Two solves to the same force tolerance (solver.atol of the weight) give wall pressures this
+# far apart, relative to the largest: measured 5.4 atol (a kept matrix against Newton in the
+# gate opening, atol 1e-5; under 10 at 1e-6).
+SAME_TO = 20 * load_scene("discharge").solver.atol
+
+
 def _assert_same_pressures(a, b, t, tolerance):
     pa, pb = _pressures(a, t), _pressures(b, t)
     for wall in pa:
@@ -150,7 +156,7 @@ def test_a_kept_matrix_that_fails_is_redone_by_newton(newton, shared_dir, comm):
     # A step given up (then halved) was one that Newton failed too.
     assert all(h["newton_redo"] == 1 for h in history if h["converged"] == 0)
     assert max(h["time"] for h in history) == pytest.approx(0.04)
-    _assert_same_pressures(result, newton, 0.04, 1e-5)
+    _assert_same_pressures(result, newton, 0.04, SAME_TO)
 
 
 @pytest.mark.parallel
@@ -167,7 +173,7 @@ def test_the_default_keeps_its_matrix_and_reaches_newtons_pressures(newton, shar
     assert summary["factorisations"] <= 0.9 * newton.summary["factorisations"]
     assert summary["iterations"] <= newton.summary["iterations"] + summary["steps"]
     assert summary["jacobian_assemblies"] == summary["factorisations"]
-    _assert_same_pressures(result, newton, 0.04, 1e-5)
+    _assert_same_pressures(result, newton, 0.04, SAME_TO)
 
 
 @pytest.mark.parallel
