@@ -32,11 +32,12 @@ import tempfile
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT))
+from hopper_fenicsx import launcher  # noqa: E402  (no MPI: the ranks start it)
 
 
 def run_case(h: float, linear: str, steps: int, overrides: list[str]) -> None:
     """Inside mpirun: one case, one JSON line on rank 0."""
-    sys.path.insert(0, str(ROOT))
     from mpi4py import MPI
 
     from hopper_fenicsx import load_scene, run_scene
@@ -96,8 +97,9 @@ def main(argv=None) -> int:
     for h in [float(x) for x in args.sizes.split(",")]:
         for linear in args.linear.split(","):
             for ranks in [int(r) for r in args.ranks.split(",")]:
-                command = ["mpirun", "-n", str(ranks), sys.executable, __file__,
-                           "--case", str(h), linear, "--steps", str(args.steps)]
+                # As `run.py -n` starts the ranks (its MPI transport), 1 rank included.
+                command = launcher.command(ranks, ["--case", str(h), linear, "--steps",
+                                                   str(args.steps)], __file__)
                 for override in args.overrides:
                     command += ["--set", override]
                 done = subprocess.run(command, env=env, capture_output=True, text=True)

@@ -526,17 +526,21 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
         return
     times = sorted({r["time"] for r in rows})
     fig, axes = plt.subplots(1, len(walls), figsize=(5.2 * len(walls), 5.5), squeeze=False)
+    # A colour a time (eight output times in shades of one hue could not be told apart),
+    # a marker a quantity: dots p_n, crosses tau.
+    colours = plt.cm.viridis(np.linspace(0.0, 0.85, len(times)))
     for ax, wall in zip(axes[0], walls):
-        for k, t in enumerate(times):
+        ax.plot([], [], "k.", label="$p_n$")
+        ax.plot([], [], "kx", ms=4, label=r"$\tau$")
+        for t, colour in zip(times, colours):
             sel = [r for r in rows if r["wall"] == wall and r["time"] == t]
             sel.sort(key=lambda r: r["y"])
             y = np.array([r["y"] for r in sel])
-            shade = 0.35 + 0.65 * (k + 1) / len(times)
-            label = f"t = {t:g} s" if len(times) > 1 else ""
+            label = f"t = {t:g} s" if len(times) > 1 else None
             ax.plot(np.array([r["p_n_facet"] for r in sel]) / 1e3, y, ".", ms=3,
-                    color=(0.1, 0.3, shade), label=f"$p_n$ {label}")
+                    color=colour, label=label)
             ax.plot(np.array([r["tau_facet"] for r in sel]) / 1e3, y, "x", ms=3,
-                    color=(shade, 0.4, 0.1), label=fr"$\tau$ {label}")
+                    color=colour)
         spec = scene.boundaries.get(wall)
         if wall == "bin_wall" and getattr(spec, "mu_w", 0) > 0 and not scene.mesh.file:
             geometry, material = scene.geometry, scene.material
