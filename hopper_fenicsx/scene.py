@@ -334,11 +334,12 @@ class SolverSpec:
     rtol: float = 1e-8  # on the residual norm, relative to the step's first residual
     # On the residual norm, relative to the weight of the fill: a force imbalance of 1e-5 of
     # the weight. The default discharge (2 ranks) against 1e-6: 3328 against 3788
-    # iterations and 2339 against 2684 factorisations, 0.86 of the time; its wall pressures
-    # differ by at most 2.4e-3 of the largest at the output times (8e-5 up to 0.2 s, the
-    # flow carries the difference on), as much as two runs at 1e-6 whose MPI transports
-    # differ (1.6e-3), and 20 times below the work-precision study's temporal error of that
-    # run (5% in segment forces). 1e-6 against 1e-9 had saved 0.74 of 4.27 iterations a
+    # iterations and 2339 against 2684 factorisations, 0.86 of the time (one pair); its wall
+    # pressures differ by at most 2.4e-3 of the largest at the output times (8e-5 up to
+    # 0.2 s, the flow carries the difference on), as much as two 2-rank runs at 1e-6 of the
+    # same code differed (1.6e-3: one took another path in its fill, 2.7e-6 apart at t = 0),
+    # and 20 times below the work-precision study's temporal error of that run (5% in
+    # segment forces). 1e-6 against 1e-9 had saved 0.74 of 4.27 iterations a
     # step for 7e-4. The rounding floor of the assembled residual is about 2e-11.
     atol: float = 1e-5
     divergence_factor: float = 1e6  # a residual this many times the first one diverges
