@@ -127,7 +127,7 @@ def newton(shared_dir, comm):
 
 # Two solves to the same force tolerance (solver.atol of the weight) give wall pressures this
 # far apart, relative to the largest: measured 5.4 atol (a kept matrix against Newton in the
-# gate opening, atol 1e-5; under 10 at 1e-6).
+# gate opening, atol 1e-5; under 10 at 1e-6), 3.9 atol (GAMG against LU, Debian 13).
 SAME_TO = 20 * load_scene("discharge").solver.atol
 
 
@@ -192,4 +192,4 @@ def test_multigrid_reaches_the_direct_solves_pressures(newton, shared_dir, comm)
     assert all(h["linear_iterations"] > h["iterations"] for h in history)
     short = load_scene("discharge", COARSE + ["time.t_end=0.01", "solver.jacobian=newton"])
     direct = run_scene(short, shared_dir / "direct", comm, quiet=True)
-    _assert_same_pressures(result, direct, 0.01, 1e-5)
+    _assert_same_pressures(result, direct, 0.01, SAME_TO)  # GAMG at atol 1e-5: 3.9 atol
