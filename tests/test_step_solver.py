@@ -145,8 +145,10 @@ def test_a_kept_matrix_that_fails_is_redone_by_newton(newton, shared_dir, comm):
     refreshed matrix) stalls in the gate opening (a stall here: 8 iterations without a new
     low); each such attempt is made again by Newton from the step's start before any
     shorter step is tried, and the run ends where Newton's does."""
+    # atol 1e-6: at the default 1e-5 the kept matrix sometimes gets there before it stalls
+    # (a fresh Debian 12 clone under mpirun -n 2 made no redo), and the redo is the subject.
     scene = load_scene("discharge", COARSE + ["time.t_end=0.04", "solver.refresh_ratio=0.99",
-                                              "solver.stall_iterations=8"])
+                                              "solver.stall_iterations=8", "solver.atol=1e-6"])
     result = run_scene(scene, shared_dir / "kept", comm, quiet=True)
     history = read_csv(result.directory / "history.csv")
     redone = [h for h in history if h["newton_redo"] == 1]
