@@ -10,7 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from conftest import station_pressures
+from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.io import HISTORY_COLUMNS, read_csv
 
@@ -121,7 +121,7 @@ def test_frozen_jacobian_reaches_the_same_wall_pressures(discharged, shared_dir,
     for wall in ("bin_wall", "hopper_wall"):
         (xa, pa), (xb, pb) = (station_pressures(t, wall, 0.1) for t in (rows, frozen_rows))
         assert xa == xb
-        assert np.abs(pa - pb).max() < 20 * frozen.solver.atol * np.abs(pb).max()
+        assert np.abs(pa - pb).max() < 20 * SOLVER_ATOL * np.abs(pb).max()
 
 
 def test_outlet_pressure_falls_after_the_gate_opens(discharged):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 import ufl
 
-from conftest import station_pressures
+from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import compat, load_scene, run_scene
 from hopper_fenicsx.io import read_csv
 from hopper_fenicsx.references import janssen_pressure
@@ -109,7 +109,7 @@ def test_frozen_jacobian_reaches_the_same_wall_pressures(filled, shared_dir, com
     for wall in ("bin_wall", "hopper_wall"):
         (xa, pa), (xb, pb) = (station_pressures(t, wall, FILL_END) for t in (rows, others))
         assert xa == xb
-        assert np.max(np.abs(pa - pb)) < 20 * load_scene("fill").solver.atol * np.max(np.abs(pa))
+        assert np.max(np.abs(pa - pb)) < 20 * SOLVER_ATOL * np.max(np.abs(pa))
 
 
 def test_global_equilibrium(filled):
@@ -195,4 +195,4 @@ def test_step_viscosity_leaves_the_filled_state_unchanged(filled, shared_dir, co
             assert xa == xb
             assert np.max(np.abs(pa - pb)) < 1e-2 * np.max(np.abs(pb))
     # The solver's force tolerance (solver.atol, of the weight) is all that is left.
-    assert result.summary["equilibrium_error"] < 10 * load_scene("fill").solver.atol
+    assert result.summary["equilibrium_error"] < 10 * SOLVER_ATOL

@@ -2,7 +2,7 @@
 discharge), and only rank 0 prints."""
 import numpy as np
 
-from hopper_fenicsx import load_scene
+from conftest import SOLVER_ATOL
 from hopper_fenicsx.io import read_csv
 
 
@@ -48,4 +48,4 @@ def test_discharge_two_ranks_match_serial(tmp_path, run_cli):
         pressures[ranks] = np.array([r["p_n"] for r in rows])
     assert len(pressures[0]) == len(pressures[2]) > 100
     difference = np.max(np.abs(pressures[2] - pressures[0])) / np.max(np.abs(pressures[0]))
-    assert difference < 10 * load_scene("discharge").solver.atol
+    assert difference < 10 * SOLVER_ATOL

@@ -11,8 +11,7 @@ import time
 import numpy as np
 import pytest
 
-from conftest import ROOT
-from hopper_fenicsx import load_scene
+from conftest import ROOT, SOLVER_ATOL
 from hopper_fenicsx.io import read_csv
 
 SHORT = ["--set=time.t_end=0.08", "--set=output.times=[0.02]", "--set=output.checkpoint_every=4",
@@ -52,7 +51,7 @@ def assert_same_run(directory, reference, anywhere=False):
     keys, values = pressures(directory)
     reference_keys, reference_values = pressures(reference)
     assert keys == reference_keys
-    tolerance = load_scene("discharge").solver.atol if anywhere else 1e-10
+    tolerance = SOLVER_ATOL if anywhere else 1e-10
     assert np.max(np.abs(values - reference_values)) <= tolerance * np.max(
         np.abs(reference_values))
     steps = [(h["time"], h["iterations"]) for h in read_csv(directory / "history.csv")]
@@ -192,5 +191,5 @@ def test_ctrl_c_on_two_ranks_ends_in_one_line_and_resumes(tmp_path, reference):
     reference_keys, reference_values = pressures(reference)
     assert keys == reference_keys
     # To the solver's tolerance (measured 0.39 atol of the largest pressure, atol 1e-5).
-    bound = load_scene("discharge").solver.atol
-    assert np.max(np.abs(values - reference_values)) < bound * np.max(np.abs(reference_values))
+    assert np.max(np.abs(values - reference_values)) < SOLVER_ATOL * np.max(
+        np.abs(reference_values))

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from petsc4py import PETSc
 
-from conftest import station_pressures
+from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.io import read_csv
 from hopper_fenicsx.scene import SolverSpec, TimeSpec
@@ -128,7 +128,7 @@ def newton(shared_dir, comm):
 # Two solves to the same force tolerance (solver.atol of the weight) give wall pressures this
 # far apart, relative to the largest: measured 5.4 atol (a kept matrix against Newton in the
 # gate opening, atol 1e-5; under 10 at 1e-6), 3.9 atol (GAMG against LU, Debian 13).
-SAME_TO = 20 * load_scene("discharge").solver.atol
+SAME_TO = 20 * SOLVER_ATOL
 
 
 def _assert_same_pressures(a, b, t, tolerance):
