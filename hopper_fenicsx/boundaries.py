@@ -107,6 +107,21 @@ class VelocityBoundary(RigidBoundary):
         self.value.interpolate(values)
 
 
+class AxisBoundary(Boundary):
+    """The axis of an axisymmetric section: v_r = 0, imposed on the nodes. A penalty wall
+    would not hold it: its integral carries the weight r, zero on the axis. The axis
+    carries no reaction of its own (its radial forces cancel around the circumference)."""
+
+    def __init__(self, name, spec, ctx):
+        super().__init__(name, spec, ctx)
+        radial = ctx.V.sub(0)
+        dofs = dolfinx.fem.locate_dofs_topological(radial, 1, _facets(ctx, name))
+        self._bc = dolfinx.fem.dirichletbc(PETSc.ScalarType(0.0), dofs, radial)
+
+    def dirichlet(self):
+        return [self._bc]
+
+
 class TractionBoundary(Boundary):
     """t = -p n + vector; the pressure and each component a number or an expression in
     t, x, y, so that a load can be ramped (t is the end of the current step)."""
@@ -143,7 +158,7 @@ class SlipWall(Boundary):
 
     def __init__(self, name, spec, ctx, penalty: float):
         super().__init__(name, spec, ctx)
-        ds = ctx.ds(name)
+        ds = ctx.ds(name, weighted=False)
         comm = ctx.mesh.comm
         length = comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(1.0 * ds)))
         owned = ctx.mesh.topology.index_map(1).size_local
@@ -165,7 +180,7 @@ class SlipWall(Boundary):
     def _nodal_normal(self):
         """The wall's unit normal at its own nodes (zero elsewhere), from its facets only."""
         ctx = self.ctx
-        ds = ctx.ds(self.name)
+        ds = ctx.ds(self.name, weighted=False)
         w = ctx.w
         num = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(ufl.dot(ctx.normal, w) * ds))
         den = dolfinx.fem.petsc.assemble_vector(
@@ -398,6 +413,8 @@ def make_boundary(name: str, spec, ctx: FormContext, penalty: float, plan) -> Bo
         return FrictionWall(name, spec, ctx, penalty)
     if isinstance(spec, scene_mod.Friction):
         return SlipWall(name, spec, ctx, penalty)
+    if isinstance(spec, scene_mod.Symmetry) and ctx.axisymmetric:
+        return AxisBoundary(name, spec, ctx)
     if isinstance(spec, (scene_mod.Slip, scene_mod.Symmetry)):
         return SlipWall(name, spec, ctx, penalty)
     raise TypeError(f"no boundary kind for {spec!r}")

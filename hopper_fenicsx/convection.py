@@ -52,6 +52,10 @@ for affine cells (straight-sided simplices, the project's meshes). The facet rul
 default, exact for the P2 normal velocity of a facet) is not exact where v.n changes sign
 inside a facet, but theta and I use the same points, so the properties above still hold.
 
+In an axisymmetric section every integral (the cell's area, the inflow through its facets)
+carries the weight r: the cells are then rings, and theta_K the fraction of a ring's volume
+that flows in.
+
 In parallel the mesh must ghost the cells that share a facet with another rank
 (GhostMode.shared_facet), so that a process-boundary facet sees both of its cells. The
 assembled DG0 vectors are summed into their owners, then scattered to the ghosts. The input
@@ -78,11 +82,12 @@ class StressConvection:
     mesh, Q: the mesh and the history's quadrature space of `quadrature_degree`, with any
     number of values per point. velocity: a vector Function (read at every call, so it can
     be the committed velocity that the solver updates). dt: a Constant (read at every call).
+    radius: r (UFL) of an axisymmetric section, the weight of every integral; None: plane.
     `active`, `cfl()` and `apply()` are collective.
     """
 
     def __init__(self, mesh, Q, velocity, dt, quadrature_degree: int,
-                 facet_quadrature_degree: int = 4):
+                 facet_quadrature_degree: int = 4, radius=None):
         self.mesh, self.Q, self.velocity, self.dt = mesh, Q, velocity, dt
         self.comm = mesh.comm
         self.bs = Q.dofmap.index_map_bs
@@ -112,15 +117,17 @@ class StressConvection:
         metadata = {"quadrature_degree": facet_quadrature_degree}
         dS = ufl.Measure("dS", domain=mesh, metadata=metadata)
         ds = ufl.Measure("ds", domain=mesh, metadata=metadata)
-        inflow = ufl.max_value(-ufl.dot(v, n), 0.0)  # into the cell whose normal n is
-        in_plus = ufl.max_value(-ufl.dot(v("+"), n("+")), 0.0)
-        in_minus = ufl.max_value(-ufl.dot(v("-"), n("-")), 0.0)
+        r = 1.0 if radius is None else radius
+        r_facet = 1.0 if radius is None else radius("+")  # continuous: either side's
+        inflow = r * ufl.max_value(-ufl.dot(v, n), 0.0)  # into the cell whose normal n is
+        in_plus = r_facet * ufl.max_value(-ufl.dot(v("+"), n("+")), 0.0)
+        in_minus = r_facet * ufl.max_value(-ufl.dot(v("-"), n("-")), 0.0)
         self._theta_form = dolfinx.fem.form(
             dt * (in_plus * w("+") + in_minus * w("-")) * dS + dt * inflow * w * ds)
         self._inflow_form = dolfinx.fem.form(
             dt * (in_plus * ufl.inner(m("-"), z("+")) + in_minus * ufl.inner(m("+"), z("-"))) * dS
             + dt * inflow * ufl.inner(m, z) * ds)
-        self._assemble(dolfinx.fem.form(w * ufl.dx(domain=mesh)), area)
+        self._assemble(dolfinx.fem.form(r * w * ufl.dx(domain=mesh)), area)
         self._area = area.x.array[self._scalar_cell]
 
     # --- assembly -------------------------------------------------------------------------

@@ -3,7 +3,11 @@
 Sign and storage conventions (shared with `material.py`):
 - tension positive; a stress state is stored per quadrature point as the 4-vector
   [xx, yy, zz, xy] (plane strain: zz is a real component of the state);
-- the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v.
+- the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v;
+- an axisymmetric scene (geometry.model = "axisymmetric") reads x as the radius r and y as
+  the height z of a meridian section: the third component is then the hoop one (strain
+  rate v_r / r), and every integral carries the weight r (FormContext's measures), so its
+  totals are per radian of the circumference.
 
 The residual of a step is `F(v; w) = sum(terms.values())`; its Jacobian is derived from the
 same sum, so a term that is absent from the dictionary is absent from both.
@@ -47,10 +51,26 @@ def as_tensor2(s):
     return ufl.as_tensor([[s[0], s[3]], [s[3], s[1]]])
 
 
-def strain_vector(v):
-    """sym grad v as the 4-vector [xx, yy, zz = 0, xy] (tensor shear)."""
+def strain_vector(v, radius=None):
+    """sym grad v as the 4-vector [xx, yy, zz, xy] (tensor shear): zz = 0 in plane strain,
+    the hoop strain v_r / r given the `radius` of an axisymmetric section."""
     e = ufl.sym(ufl.grad(v))
-    return ufl.as_vector([e[0, 0], e[1, 1], 0.0, e[0, 1]])
+    return ufl.as_vector([e[0, 0], e[1, 1], 0.0 if radius is None else v[0] / radius, e[0, 1]])
+
+
+def stress_power(s, w, radius=None):
+    """The virtual power density s : d(w) of a stress 4-vector: the in-plane part, plus the
+    hoop stress times the hoop strain w_r / r in an axisymmetric section."""
+    power = ufl.inner(as_tensor2(s), ufl.grad(w))
+    return power if radius is None else power + s[2] * w[0] / radius
+
+
+def gradient_product(a, w, radius=None):
+    """grad a : grad w of the dashpots and the continuation viscosity, with the hoop part
+    a_r w_r / r^2 of the vector gradient in an axisymmetric section (so that it resists a
+    radial motion as it does any other)."""
+    product = ufl.inner(ufl.grad(a), ufl.grad(w))
+    return product if radius is None else product + a[0] * w[0] / radius ** 2
 
 
 def elastic_stress_increment(strain, lmbda, shear_modulus):
@@ -84,21 +104,50 @@ class FormContext:
     # The step's predicted velocity (Problem.set_time: v^n scaled by the load's rate), to
     # which the step viscosity refers; None: v^n.
     v_predicted: object = None
+    axisymmetric: bool = False  # x is the radius of a meridian section (see the module)
 
     @property
     def w(self):
         return ufl.TestFunction(self.V)
 
     @property
+    def around(self) -> float:
+        """What a total (a force, a flux, an energy) is of: the integrals give it per metre
+        of depth in a plane scene, per radian in an axisymmetric one, whose totals are of
+        the whole silo, 2 pi radians around. The solver's own scales stay per radian."""
+        return 2 * np.pi if self.axisymmetric else 1.0
+
+    @property
+    def radius(self):
+        """r of an axisymmetric section (UFL); None in a plane scene."""
+        return ufl.SpatialCoordinate(self.mesh)[0] if self.axisymmetric else None
+
+    def strain_vector(self, v):
+        return strain_vector(v, self.radius)
+
+    def stress_power(self, s, w):
+        return stress_power(s, w, self.radius)
+
+    def gradient_product(self, a, w):
+        return gradient_product(a, w, self.radius)
+
+    @property
     def dx(self):
         degree = quadrature_degree(self.velocity_degree)
-        return ufl.Measure("dx", domain=self.mesh,
-                           metadata={"quadrature_degree": degree, "quadrature_scheme": "default"})
+        return self._weighted(ufl.Measure(
+            "dx", domain=self.mesh,
+            metadata={"quadrature_degree": degree, "quadrature_scheme": "default"}))
 
-    def ds(self, name: str):
+    def ds(self, name: str, weighted: bool = True):
+        """The named boundary's measure; `weighted=False`: without r, for its geometry
+        (length, normal), which an axis at r = 0 has too."""
         measure = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
                               metadata=facet_quadrature_metadata(self.velocity_degree))
-        return measure(self.boundary_ids[name])
+        measure = measure(self.boundary_ids[name])
+        return self._weighted(measure) if weighted else measure
+
+    def _weighted(self, measure):
+        return measure if self.radius is None else RadialMeasure(measure, self.radius)
 
     @property
     def normal(self):
@@ -106,6 +155,18 @@ class FormContext:
 
     def constant(self, value):
         return dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(value))
+
+
+class RadialMeasure:
+    """A UFL measure whose integrals carry the weight r: `f * RadialMeasure(dx, r)` is
+    `f * r * dx`. The terms are written once, `integrand * ctx.dx`, for the plane and the
+    axisymmetric scene alike; the weight lives here only."""
+
+    def __init__(self, measure, radius):
+        self.measure, self.radius = measure, radius
+
+    def __rmul__(self, integrand):
+        return (integrand * self.radius) * self.measure
 
 
 def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convection,
@@ -183,7 +244,7 @@ class ElasticMaterial(_StressHistory):
 
     def stress(self, ctx: FormContext):
         """The step's trial stress as a UFL 4-vector of the unknown velocity."""
-        increment = elastic_stress_increment(ctx.dt * strain_vector(ctx.v),
+        increment = elastic_stress_increment(ctx.dt * ctx.strain_vector(ctx.v),
                                              self.lmbda, self.shear_modulus)
         return self.start + increment
 
@@ -244,7 +305,7 @@ class MohrCoulombMaterial(_StressHistory):
         self.apex = dolfinx.fem.Function(scalar, name="apex")  # 1 where the tangent is 0
         self.plastic_strain = dolfinx.fem.Function(scalar, name="equivalent_plastic_strain")
         self.yielded = dolfinx.fem.Function(scalar, name="yielded")
-        self._strain = dolfinx.fem.Expression(ctx.dt * strain_vector(ctx.v), self.points)
+        self._strain = dolfinx.fem.Expression(ctx.dt * ctx.strain_vector(ctx.v), self.points)
         self._result = None
 
     def stress(self, ctx):
@@ -257,12 +318,12 @@ class MohrCoulombMaterial(_StressHistory):
         floor at the apex points (see TANGENT_FLOOR); the exact Jacobian's action never.
         """
         C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
-        increment = ctx.dt * strain_vector(trial)
+        increment = ctx.dt * ctx.strain_vector(trial)
         d_stress = C * increment
         if preconditioner and self.floor > 0:
             d_stress = d_stress + self.floor * self.apex * elastic_stress_increment(
                 increment, self.lmbda, self.shear_modulus)
-        return ufl.inner(as_tensor2(d_stress), ufl.grad(ctx.w)) * ctx.dx
+        return ctx.stress_power(d_stress, ctx.w) * ctx.dx
 
     def _trial_stress(self):
         strain = compat.quadrature_values(self._strain, self.ctx.Q)
@@ -315,10 +376,12 @@ def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection
     raise NotImplementedError(f"material model '{spec.model}' is not available")
 
 
-def viscous_stress(v, mu):
-    """2 mu dev(d), in plane strain: d_zz = 0 and dev takes a third of the 3-D trace."""
-    d = ufl.sym(ufl.grad(v))
-    return 2 * mu * (d - ufl.tr(d) / 3 * ufl.Identity(2))
+def viscous_stress(v, mu, radius=None):
+    """2 mu dev(d) as a 4-vector [xx, yy, zz, xy]: dev takes a third of the 3-D trace, with
+    d_zz = 0 in plane strain and the hoop rate v_r / r in an axisymmetric section."""
+    d = strain_vector(v, radius)
+    mean = (d[0] + d[1] + d[2]) / 3
+    return ufl.as_vector([2 * mu * (d[i] - mean) for i in range(3)] + [2 * mu * d[3]])
 
 
 def _unless_needed(ctx: FormContext, plan, name: str, form):
@@ -331,11 +394,11 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
     """Cell terms of the residual, by name: the ones `plan` (pruning.plan) keeps."""
     w, rho = ctx.w, scene.material.rho
     quasi_static = scene.loading.quasi_static
-    terms = {"stress": ufl.inner(as_tensor2(material.stress(ctx)), ufl.grad(w)) * ctx.dx}
+    terms = {"stress": ctx.stress_power(material.stress(ctx), w) * ctx.dx}
     if plan.keeps("viscous"):
         mu = scene.material.viscosity if plan.needed("viscous") else 1.0
-        terms["viscous"] = _unless_needed(ctx, plan, "viscous", ufl.inner(
-            viscous_stress(ctx.v, mu), ufl.grad(w)) * ctx.dx)
+        terms["viscous"] = _unless_needed(ctx, plan, "viscous", ctx.stress_power(
+            viscous_stress(ctx.v, mu, ctx.radius), w) * ctx.dx)
     if plan.keeps("step_viscosity") and quasi_static:
         # A dashpot on the step's departure from its predicted velocity (v^n scaled by the
         # load's rate: v^n while a load ramps, 0 once it holds), viscosity
@@ -350,7 +413,7 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
         # a load ramps at a constant rate; it never resists coming to rest.
         predicted = ctx.v_n if ctx.v_predicted is None else ctx.v_predicted
         ratio = scene.solver.step_viscosity if plan.needed("step_viscosity") else 1.0
-        dashpot = ratio * ctx.E * ctx.dt * ufl.inner(ufl.grad(ctx.v - predicted), ufl.grad(w))
+        dashpot = ratio * ctx.E * ctx.dt * ctx.gradient_product(ctx.v - predicted, w)
         terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", dashpot * ctx.dx)
     if plan.keeps("step_viscosity") and not quasi_static:
         # The dynamic steps' version: the material's viscosity topped up to
@@ -362,7 +425,7 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
         # a steady flow and as dt falls to mu / (1e-2 E).
         top_up = ufl.max_value(
             scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - scene.material.viscosity, 0.0)
-        dashpot = top_up * ufl.inner(ufl.grad(ctx.v - ctx.v_n), ufl.grad(w))
+        dashpot = top_up * ctx.gradient_product(ctx.v - ctx.v_n, w)
         terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", dashpot * ctx.dx)
     if plan.keeps("inertia"):
         terms["inertia"] = _unless_needed(ctx, plan, "inertia", rho * ctx.inverse_dt * ufl.dot(

@@ -6,7 +6,9 @@ y = hopper_height, above which the vertical bin walls hold a fill of height
 `fill_height`, up to the free top at y = top_y.
 
 The full model spans x in [-B/2, B/2].  The half model is the right half,
-x in [0, B/2], with a `symmetry` line on x = 0.
+x in [0, B/2], with a `symmetry` line on x = 0.  The axisymmetric model meshes the same
+half: it is the meridian section of a round silo (a cylinder on a cone), x the radius and
+the `symmetry` line its axis.
 
 Physical groups (fixed tags)::
 
@@ -39,7 +41,7 @@ BOUNDARY_TAGS = {
     "top": 4,
     "symmetry": 5,
 }
-MODELS = ("full", "half")
+MODELS = ("full", "half", "axisymmetric")
 
 
 MAX_CELLS = 2e6  # a mesh beyond this does not fit the machines the project targets
@@ -67,7 +69,9 @@ class BinHopper:
     outlet_refinement:  element size at the outlet and at the bin-hopper
                         transition is mesh_size * outlet_refinement (1.0 means
                         a uniform mesh).
-    model:              "full" or "half" (right half with a symmetry line).
+    model:              "full", "half" (right half with a symmetry line) or
+                        "axisymmetric" (the half as the meridian section of a round
+                        silo, the symmetry line its axis).
     """
 
     bin_width: float = 1.0
@@ -121,6 +125,28 @@ class BinHopper:
                              f"{cells:.2g} cells (limit {MAX_CELLS:.0e})")
 
     @property
+    def sectioned(self) -> bool:
+        """Whether the mesh is the right half, cut on x = 0 (the half and the axisymmetric
+        model): the mesh of both is the same."""
+        return self.model != "full"
+
+    @property
+    def axisymmetric(self) -> bool:
+        return self.model == "axisymmetric"
+
+    @property
+    def hydraulic_radius(self) -> float:
+        """The bin's cross-section over its wall's perimeter (Janssen's and EN 1991-4's A/U):
+        B/2 for the plane bin (two walls per metre of depth), D/4 for the round one,
+        whose diameter D is the bin width."""
+        return self.bin_width / (4.0 if self.axisymmetric else 2.0)
+
+    @property
+    def hopper_shape_factor(self) -> float:
+        """EN 1991-4's S of the hopper's slice balance: 1 for a wedge, 2 for a cone."""
+        return 2.0 if self.axisymmetric else 1.0
+
+    @property
     def hopper_height(self) -> float:
         """Height of the converging hopper section, outlet to transition."""
         half_gap = 0.5 * (self.bin_width - self.outlet_width)
@@ -138,7 +164,7 @@ class BinHopper:
 
     @property
     def x_min(self) -> float:
-        return 0.0 if self.model == "half" else -0.5 * self.bin_width
+        return 0.0 if self.sectioned else -0.5 * self.bin_width
 
     @property
     def x_max(self) -> float:
@@ -151,7 +177,7 @@ class BinHopper:
             0.5 * (self.bin_width + self.outlet_width) * self.hopper_height
             + self.bin_width * self.fill_height
         )
-        return 0.5 * full if self.model == "half" else full
+        return 0.5 * full if self.sectioned else full
 
     def half_width_at(self, y: float) -> float:
         """Half-width of the fill region at height y (0 <= y <= top_y)."""

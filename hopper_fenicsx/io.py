@@ -172,13 +172,6 @@ class StagedDirectory:
         return failed
 
 
-def _deviator_vector(deviator):
-    """A plane-strain deviator's 2x2 tensor as the 4-vector [xx, yy, zz, xy]: traceless in
-    3-D, so its zz is minus the in-plane trace."""
-    return ufl.as_vector([deviator[0, 0], deviator[1, 1], -(deviator[0, 0] + deviator[1, 1]),
-                          deviator[0, 1]])
-
-
 class FieldWriter:
     """fields.xdmf: velocity (P1), the total stress's components and mean pressure (cell
     averages), and with a viscosity the viscous part's components."""
@@ -227,7 +220,7 @@ class FieldWriter:
         stresses = {"stress": problem.stress_n}
         viscosity = problem.scene.material.viscosity
         if problem.plan.needed("viscous"):  # written only where it exists
-            viscous = _deviator_vector(forms.viscous_stress(problem.v, viscosity))
+            viscous = forms.viscous_stress(problem.v, viscosity, problem.ctx.radius)
             stresses = {"stress": problem.stress_n + viscous, "viscous_stress": viscous}
         tensor_space = compat.tensor_dg_space(mesh, 0, 4)
         self.stresses = {
@@ -547,7 +540,7 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
             y = np.linspace(geometry.transition_y, geometry.top_y, 100)
             K = material.lateral_pressure_ratio
             p = janssen_pressure(geometry.top_y - y, material.rho, scene.loading.gravity,
-                                 geometry.bin_width / 2, spec.mu_w, K)
+                                 geometry.hydraulic_radius, spec.mu_w, K)
             ax.plot(p / 1e3, y, "k-", lw=1.2, label=f"Janssen, K = {K:.3f}")
             ax.plot(spec.mu_w * p / 1e3, y, "k--", lw=1.0, label=r"Janssen $\mu_w p$")
         ax.set_title(wall.replace("_", " "))

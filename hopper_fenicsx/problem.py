@@ -93,7 +93,9 @@ def _mesh_from_script(script: Path, target: Path, parameters: dict) -> None:
 
 
 class Reaction(typing.NamedTuple):
-    """The force a boundary exerts on the material (N per metre depth)."""
+    """The force a boundary exerts on the material (N per metre depth; N of the whole silo
+    in an axisymmetric scene, where Fy is the resultant and Fx the sum of the radial pushes,
+    which cancel as vectors around the axis)."""
     Fx: float
     Fy: float
     # -F.n and F.t with the boundary's own outward normal n and tangent t at each point (at
@@ -148,6 +150,13 @@ class Problem:
             if comm.rank == 0:
                 shutil.rmtree(self.mesh_file.parent, ignore_errors=True)
         self.mesh, self.facet_tags = mesh
+        if scene.geometry.axisymmetric:  # a mesh file's: a polygon's is checked by the scene
+            x = self.mesh.geometry.x[:, 0]
+            lowest = comm.allreduce(float(x.min(initial=np.inf)), op=MPI.MIN)
+            span = comm.allreduce(float(np.abs(x).max(initial=0.0)), op=MPI.MAX)
+            if lowest < -1e-9 * span:
+                raise SceneError("geometry.model", "an axisymmetric section lies at x = r >= 0 "
+                                 f"(x is the radius); the mesh reaches x = {lowest:g}")
         self.mesh.topology.create_connectivity(1, 2)
         self.return_map_seconds = 0.0
         self.predictor_scale = 1.0  # initial iterate of a step: predictor_scale * v^n
@@ -184,14 +193,16 @@ class Problem:
             inverse_dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1 / scene.time.dt)),
             time=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0)),
             gravity=dolfinx.fem.Constant(self.mesh, np.zeros(2, dtype=PETSc.ScalarType)),
-            E=scene.material.E, v_predicted=self.v_predicted)
+            E=scene.material.E, v_predicted=self.v_predicted,
+            axisymmetric=scene.geometry.axisymmetric)
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
         if self.plan.keeps("stress_transport"):
             from .convection import StressConvection
             self.convection = StressConvection(self.mesh, Q, self.v_n, self.ctx.dt,
-                                               forms.quadrature_degree(degree))
+                                               forms.quadrature_degree(degree),
+                                               radius=self.ctx.radius)
         self.material = forms.material_for(
             scene.material, self.ctx, scene.solver.tangent, self.convection,
             apex_floor=scene.loading.quasi_static, plan=self.plan,
@@ -222,8 +233,7 @@ class Problem:
         compiled on first use, since most runs never need them."""
         if self._continuation_forms is None:
             ctx = self.ctx
-            term = self.continuation_viscosity * ufl.inner(ufl.grad(ctx.v), ufl.grad(ctx.w)) \
-                * ctx.dx
+            term = self.continuation_viscosity * ctx.gradient_product(ctx.v, ctx.w) * ctx.dx
             residual = forms.residual(self.terms) + term
             self._continuation_forms = (dolfinx.fem.form(residual), dolfinx.fem.form(
                 self._jacobian(residual, preconditioner=True)))
@@ -290,14 +300,15 @@ class Problem:
         return self.convection.cfl() / float(self.ctx.dt.value)
 
     def mass_flux(self, name: str) -> float:
-        """Outward mass flux rho v.n through a boundary part (kg/s per metre depth)."""
+        """Outward mass flux rho v.n through a boundary part (kg/s per metre depth; of the
+        whole silo in an axisymmetric scene: 2 pi r rho v.n)."""
         if name not in self.ctx.boundary_ids:
             return 0.0
         if name not in self._flux_forms:
             self._flux_forms[name] = dolfinx.fem.form(
                 self.scene.material.rho * ufl.dot(self.v, self.ctx.normal) * self.ctx.ds(name))
-        return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._flux_forms[name]),
-                                   op=MPI.SUM)
+        return self.ctx.around * self.comm.allreduce(
+            dolfinx.fem.assemble_scalar(self._flux_forms[name]), op=MPI.SUM)
 
     def step_quantities(self) -> dict:
         """Per-step figures for history.csv, of the step just committed."""
@@ -324,16 +335,18 @@ class Problem:
             self._momentum_form = dolfinx.fem.form(ufl.replace(terms, {
                 ctx.w: e_y, ctx.v: self.v_n, ctx.v_n: self._v_before,
                 ctx.inverse_dt: 1.0 / self._momentum_dt}))
-        return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._momentum_form),
-                                   op=MPI.SUM)
+        return self.ctx.around * self.comm.allreduce(
+            dolfinx.fem.assemble_scalar(self._momentum_form), op=MPI.SUM)
 
     def kinetic_energy(self) -> float:
-        """Of the committed velocity, J per metre depth (collective)."""
+        """Of the committed velocity, J per metre depth (the whole silo's if axisymmetric;
+        collective)."""
         if self._kinetic_form is None:
             v = self.v_n
             self._kinetic_form = dolfinx.fem.form(
                 0.5 * self.scene.material.rho * ufl.dot(v, v) * self.ctx.dx)
-        return self.comm.allreduce(dolfinx.fem.assemble_scalar(self._kinetic_form), op=MPI.SUM)
+        return self.ctx.around * self.comm.allreduce(
+            dolfinx.fem.assemble_scalar(self._kinetic_form), op=MPI.SUM)
 
     def commit(self) -> None:
         """The converged step becomes history."""
@@ -487,9 +500,10 @@ class Problem:
         return [b for b in self.boundaries if b.reports_wall_pressure]
 
     def weight(self) -> float:
-        """The fill's weight per metre depth at the current gravity (N/m)."""
+        """The fill's weight per metre depth at the current gravity (N/m; N of the whole
+        silo if axisymmetric)."""
         g = -float(self.ctx.gravity.value[1])
-        return self.assemble_total(self.scene.material.rho * g * self.ctx.dx)
+        return self.ctx.around * self.assemble_total(self.scene.material.rho * g * self.ctx.dx)
 
     def _assembled_rows(self, form) -> np.ndarray:
         """The owned nodes' rows (one per node, [x, y]) of an assembled linear form."""
@@ -514,9 +528,9 @@ class Problem:
             nodes = getattr(boundary, "support_nodes", None)
             if nodes is not None:
                 frame = []
-                for direction in (n, t):
-                    rows = self._assembled_rows(
-                        dolfinx.fem.form(ufl.dot(direction, ctx.w) * ds))[nodes]
+                for direction in (n, t):  # geometry: unweighted (an axis node has r = 0)
+                    rows = self._assembled_rows(dolfinx.fem.form(
+                        ufl.dot(direction, ctx.w) * ctx.ds(boundary.name, weighted=False)))[nodes]
                     frame.append(rows / np.linalg.norm(rows, axis=1)[:, None])
                 parts.append(("support", nodes, *frame))
             elif not boundary.terms():
@@ -546,7 +560,7 @@ class Problem:
                 force = rows[nodes]
                 local[i] = [*force.sum(axis=0), -np.sum(force * normals),
                             np.sum(force * tangents)]
-        total = self.comm.allreduce(local, op=MPI.SUM)
+        total = self.ctx.around * self.comm.allreduce(local, op=MPI.SUM)
         return {b.name: Reaction(*map(float, total[i])) for i, b in enumerate(self.boundaries)}
 
     def vertical_reactions(self) -> dict:

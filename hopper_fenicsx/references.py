@@ -86,12 +86,12 @@ def hopper_apex_height(bin_width: float, outlet_width: float, half_angle_deg: fl
 def hopper_reference_pressures(y, *, bin_width: float, outlet_width: float, half_angle: float,
                                fill_height: float, rho: float, g: float, phi: float,
                                mu_w_bin: float, mu_w_hopper: float, K: float,
-                               S: float = 1.0) -> dict:
+                               S: float = 1.0, hydraulic_radius: float | None = None) -> dict:
     """EN 1991-4 section 6.3 hopper-wall normal pressures (Pa) at heights `y` above the outlet.
 
     Plane bin-hopper (S = 1; S = 2 for a cone): the bin of width B holds `fill_height` of
     material above the transition; p_vft is Janssen's vertical stress there
-    (R = B/2, mu_w = mu_w_bin, lateral pressure ratio K).  The hopper pressure
+    (R = `hydraulic_radius`, B/2 by default; mu_w = mu_w_bin, lateral pressure ratio K).  The hopper pressure
     `hopper_wall_pressure` is evaluated at x = y + (h_h - H) above the virtual apex, with
     h_h = `hopper_apex_height` and H = (B - b) / (2 tan beta) the hopper's height.
 
@@ -103,7 +103,8 @@ def hopper_reference_pressures(y, *, bin_width: float, outlet_width: float, half
     y = np.asarray(y, dtype=float)
     h_h = hopper_apex_height(bin_width, outlet_width, half_angle)
     H = 0.5 * (bin_width - outlet_width) / math.tan(math.radians(half_angle))
-    p_vft = float(janssen_vertical_stress(fill_height, rho, g, 0.5 * bin_width, mu_w_bin, K))
+    R = 0.5 * bin_width if hydraulic_radius is None else hydraulic_radius
+    p_vft = float(janssen_vertical_stress(fill_height, rho, g, R, mu_w_bin, K))
     factors = {
         "filling": 1.0 if mu_w_hopper == 0 else filling_hopper_factor(mu_w_hopper, half_angle),
         "discharge": discharge_hopper_factor(phi, mu_w_hopper, half_angle),

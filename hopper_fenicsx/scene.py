@@ -495,6 +495,18 @@ class Scene:
             if self.geometry.model == "full" and symmetry_lines:
                 raise SceneError(f"boundaries.{symmetry_lines[0]}",
                                  "the full bin-hopper model has no symmetry line")
+            if self.geometry.sectioned and "symmetry" not in self.boundaries:
+                # The cut of a half model, the axis of an axisymmetric one: left unnamed it
+                # would be a free edge, so `--set geometry.model=...` alone gives the model.
+                object.__setattr__(self, "boundaries",
+                                   {**self.boundaries, "symmetry": Symmetry()})
+            _require(not self.geometry.axisymmetric
+                     or isinstance(self.boundaries["symmetry"], Symmetry),
+                     "boundaries.symmetry", "the axis of an axisymmetric section is a "
+                     "symmetry line (v_r = 0): its kind is \"symmetry\"")
+        if self.geometry.axisymmetric and self.mesh.polygon:
+            _require(min(x for x, _ in self.mesh.polygon) >= 0.0, "mesh.polygon",
+                     "an axisymmetric section lies at x = r >= 0 (x is the radius)")
         # Without inertia v^n enters a step only as the solver's first iterate, so an
         # initial velocity would change no result: refused rather than silently ignored.
         _require(not (self.initial.velocity and self.loading.quasi_static), "initial.velocity",
@@ -509,8 +521,10 @@ class Scene:
         """Name of the stored mesh in meshes/ that this scene's geometry is, if any."""
         if self.mesh.file or self.mesh.script or self.mesh.polygon:
             return None
+        meshed = (dataclasses.replace(self.geometry, model="half")
+                  if self.geometry.axisymmetric else self.geometry)  # the same mesh
         for name, geom in DEFAULT_MESHES.items():
-            if geom == self.geometry:
+            if geom == meshed:
                 return name
         return None
 

@@ -1,7 +1,9 @@
 """Convergence of the cell operator on a manufactured solution: one step from a stress-free
 state, v prescribed on the boundary. `elastic`: the quasi-static stress term alone;
 `dynamic`: stress, viscous, inertia and momentum convection together (the discharge's
-terms), solved by Newton since the convection makes it nonlinear."""
+terms), solved by Newton since the convection makes it nonlinear. Both in plane strain and
+on an axisymmetric section whose left edge is the axis (x = r in [0, 1]), the source from
+the divergence in cylindrical coordinates, written here apart from the weak form."""
 import types
 
 import dolfinx.fem
@@ -22,9 +24,21 @@ pytestmark = pytest.mark.parallel
 RHO, VISCOSITY = 1600.0, 1000.0
 
 
-def exact_velocity(x):
+def exact_velocity(x, axisymmetric: bool = False):
+    if axisymmetric:  # smooth about the axis: v_r odd in r, v_z even
+        return ufl.as_vector([ufl.sin(np.pi * x[0]) * ufl.cos(0.5 * np.pi * x[1]),
+                              ufl.cos(0.5 * np.pi * x[0]) * (1 + 0.3 * x[1] ** 2)])
     return ufl.as_vector([ufl.sin(np.pi * x[0]) * ufl.cos(0.5 * np.pi * x[1]),
                           0.3 * x[0] * x[1] ** 2 + ufl.exp(0.5 * x[0])])
+
+
+def divergence(s, x, axisymmetric: bool):
+    """div of a stress 4-vector [xx, yy, zz, xy]; in cylindrical coordinates (x = r, y = z,
+    zz the hoop stress) with the terms (s_rr - s_tt) / r and s_rz / r."""
+    d = ufl.div(forms.as_tensor2(s))
+    if not axisymmetric:
+        return d
+    return d + ufl.as_vector([(s[0] - s[2]) / x[0], s[3] / x[0]])
 
 
 def scene_with(terms: str):
@@ -35,7 +49,7 @@ def scene_with(terms: str):
         loading=types.SimpleNamespace(gravity=0.0, quasi_static=not dynamic), boundaries={})
 
 
-def l2_error(n: int, degree: int, terms: str) -> float:
+def l2_error(n: int, degree: int, terms: str, axisymmetric: bool = False) -> float:
     mesh = dolfinx.mesh.create_unit_square(MPI.COMM_WORLD, n, n)
     V = compat.vector_space(mesh, degree)
     Q = compat.quadrature_space(mesh, forms.quadrature_degree(degree), 4)
@@ -46,21 +60,23 @@ def l2_error(n: int, degree: int, terms: str) -> float:
                             velocity_degree=degree, V=V, Q=Q, v=v, v_n=v_n,
                             stress_n=stress_n, dt=dt, inverse_dt=dolfinx.fem.Constant(
                                 mesh, PETSc.ScalarType(100.0)),
-                            time=dt, gravity=None, E=material.E)
+                            time=dt, gravity=None, E=material.E, axisymmetric=axisymmetric)
     elastic = forms.ElasticMaterial(material, ctx)
     scene = scene_with(terms)
     x = ufl.SpatialCoordinate(mesh)
-    v_exact = exact_velocity(x)
-    stress_exact = forms.as_tensor2(forms.elastic_stress_increment(
-        dt * forms.strain_vector(v_exact), elastic.lmbda, elastic.shear_modulus))
-    source = -ufl.div(stress_exact)
+    v_exact = exact_velocity(x, axisymmetric)
+    stress_exact = forms.elastic_stress_increment(
+        dt * forms.strain_vector(v_exact, ctx.radius), elastic.lmbda, elastic.shear_modulus)
+    source = -divergence(stress_exact, x, axisymmetric)
     if terms == "dynamic":
-        source += (-ufl.div(forms.viscous_stress(v_exact, VISCOSITY))
+        source += (-divergence(forms.viscous_stress(v_exact, VISCOSITY, ctx.radius), x,
+                               axisymmetric)
                    + RHO * v_exact / dt + RHO * ufl.grad(v_exact) * v_exact)
+    weight = x[0] if axisymmetric else 1.0
     named = forms.bulk_terms(ctx, elastic, scene, pruning.plan(scene))
     assert set(named) == ({"stress"} if terms == "elastic" else
                           {"stress", "viscous", "inertia", "momentum_convection"})
-    F = forms.residual(named) - ufl.dot(source, ctx.w) * ufl.dx(degree=2 * degree + 2)
+    F = forms.residual(named) - weight * ufl.dot(source, ctx.w) * ufl.dx(degree=2 * degree + 2)
     boundary = dolfinx.mesh.locate_entities_boundary(mesh, 1, lambda X: np.full(X.shape[1], True))
     g = dolfinx.fem.Function(V)
     g.interpolate(dolfinx.fem.Expression(v_exact, compat.interpolation_points(V)))
@@ -77,14 +93,16 @@ def l2_error(n: int, degree: int, terms: str) -> float:
     assert converged
     assert iterations <= (2 if terms == "elastic" else 8)  # linear: the 2nd checks
     error = dolfinx.fem.assemble_scalar(dolfinx.fem.form(
-        ufl.inner(v - v_exact, v - v_exact) * ufl.dx(degree=2 * degree + 2)))
+        weight * ufl.inner(v - v_exact, v - v_exact) * ufl.dx(degree=2 * degree + 2)))
     return np.sqrt(mesh.comm.allreduce(error, op=MPI.SUM))
 
 
+@pytest.mark.parametrize("geometry", ["plane", "axisymmetric"])
 @pytest.mark.parametrize("terms", ["elastic", "dynamic"])
 @pytest.mark.parametrize("degree, minimum_rate", [(1, 1.8), (2, 2.8)])
-def test_manufactured_solution_rate(degree, minimum_rate, terms):
+def test_manufactured_solution_rate(degree, minimum_rate, terms, geometry):
     sizes = [8, 16, 32]
-    errors = [l2_error(n, degree, terms) for n in sizes]
+    errors = [l2_error(n, degree, terms, geometry == "axisymmetric") for n in sizes]
     rates = -np.polyfit(np.log(sizes), np.log(errors), 1)[0]
-    assert rates >= minimum_rate, f"P{degree} {terms}: errors {errors}, rate {rates:.2f}"
+    assert rates >= minimum_rate, (f"P{degree} {terms} {geometry}: errors {errors}, "
+                                   f"rate {rates:.2f}")

@@ -127,7 +127,7 @@ def test_janssen_on_bin_wall(filled):
     band = (depth >= 0.25 * geometry.fill_height - 1e-9) & (depth <= 0.75 * geometry.fill_height + 1e-9)
     assert band.sum() >= 20
     janssen = janssen_pressure(depth[band], material.rho, scene.loading.gravity,
-                               geometry.bin_width / 2, scene.boundaries["bin_wall"].mu_w,
+                               geometry.hydraulic_radius, scene.boundaries["bin_wall"].mu_w,
                                material.lateral_pressure_ratio)
     error = np.abs(wall["p_n"][band] - janssen) / janssen
     assert error.max() < 0.10, f"worst {error.max():.3f}"

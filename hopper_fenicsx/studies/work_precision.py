@@ -237,7 +237,7 @@ def janssen_model_error(rows: list[dict], scene) -> float:
     band = (depth >= 0.25 * geometry.fill_height) & (depth <= 0.75 * geometry.fill_height)
     mu_w = getattr(scene.boundaries["bin_wall"], "mu_w", 0.0)
     janssen = janssen_pressure(depth[band], material.rho, scene.loading.gravity,
-                               geometry.bin_width / 2, mu_w, material.lateral_pressure_ratio)
+                               geometry.hydraulic_radius, mu_w, material.lateral_pressure_ratio)
     return float(np.max(np.abs(p[band] - janssen) / janssen))
 
 
