@@ -84,7 +84,7 @@ def bin_reference_pressures(scene, y) -> dict[str, np.ndarray]:
     K = nu/(1-nu) and for EN 1991-4's K = 1.1 (1 - sin phi)."""
     geometry, material = scene.geometry, scene.material
     depth = geometry.top_y - np.asarray(y, dtype=float)
-    R, mu_w, g = 0.5 * geometry.bin_width, _mu_w(scene, "bin_wall"), scene.loading.gravity
+    R, mu_w, g = geometry.hydraulic_radius, _mu_w(scene, "bin_wall"), scene.loading.gravity
     out = {}
     K = material.lateral_pressure_ratio
     out[fr"Janssen, elastic $K = \nu/(1-\nu)$ = {K:.3f}"] = references.janssen_pressure(
@@ -104,13 +104,14 @@ def hopper_reference(scene, y) -> tuple[dict[str, np.ndarray], dict]:
     curves = references.hopper_reference_pressures(
         y, bin_width=geometry.bin_width, outlet_width=geometry.outlet_width,
         half_angle=geometry.half_angle, fill_height=geometry.fill_height, rho=material.rho,
-        g=scene.loading.gravity, phi=material.phi, mu_w_bin=mu_bin, mu_w_hopper=mu_hop, K=K)
+        g=scene.loading.gravity, phi=material.phi, mu_w_bin=mu_bin, mu_w_hopper=mu_hop, K=K,
+        S=geometry.hopper_shape_factor, hydraulic_radius=geometry.hydraulic_radius)
     info = {
         "h_h": references.hopper_apex_height(geometry.bin_width, geometry.outlet_width,
                                              geometry.half_angle),
         "p_vft": float(references.janssen_vertical_stress(
             geometry.fill_height, material.rho, scene.loading.gravity,
-            0.5 * geometry.bin_width, mu_bin, K)),
+            geometry.hydraulic_radius, mu_bin, K)),
         "K": K,
         "F_f": (1.0 if mu_hop == 0
                 else references.filling_hopper_factor(mu_hop, geometry.half_angle)),
@@ -259,9 +260,10 @@ def plot_bin_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Path:
     if _has_geometry(scene):
         y = np.linspace(geometry.transition_y, geometry.top_y, 200)
         refs = {k: (y, v / 1e3) for k, v in bin_reference_pressures(scene, y).items()}
-        mu_w, R = _mu_w(scene, "bin_wall"), 0.5 * geometry.bin_width
+        mu_w, R = _mu_w(scene, "bin_wall"), geometry.hydraulic_radius
+        shape = "D/4 (round bin)" if geometry.axisymmetric else "B/2"
         notes = [f"Janssen at full gravity g = {g:g} m/s$^2$: hydraulic radius",
-                 f"  R = B/2 = {R:g} m, $\\mu_w$ = {mu_w:g}, depth from the fill top",
+                 f"  R = {shape} = {R:g} m, $\\mu_w$ = {mu_w:g}, depth from the fill top",
                  f"  at y = {geometry.top_y:.3f} m, $\\rho$ = {material.rho:g} kg/m$^3$."]
         if mu_w > 0:
             notes.append(f"  Deep-fill limit $\\gamma R/\\mu_w$ = "
@@ -325,7 +327,8 @@ def plot_discharge_rate(path: Path, history_rows: list[dict], scene) -> Path | N
         ax.plot(t, v, "-", marker=marker, ms=3.5, lw=1.4, color=colour, label=label)
     ax.axhline(0.0, color="0.6", lw=0.8)
     ax.set_xlabel("time t (s)")
-    ax.set_ylabel("mass rate (kg/s per metre of depth)")
+    ax.set_ylabel("mass rate (kg/s of the whole silo)" if scene.geometry.axisymmetric
+                  else "mass rate (kg/s per metre of depth)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8, loc="best")
     if skipped:
@@ -424,3 +427,52 @@ def plot_convergence(path: Path, rows: list[dict], orders: dict) -> Path:
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=7)
     return _save(fig, path, "Observed convergence (against the finest run of each family)")
+
+
+# --------------------------------------------------------------------------- design report
+def plot_design(path: Path, check) -> Path:
+    """figures/design.png of a design.DesignCheck: bin and hopper wall pressure against
+    height, computed (filling state, discharge envelope) over EN 1991-4's filling and
+    discharge pressures, and the discharge overpressure factor against height."""
+    plt = _plt()
+    scene = check.scene
+    g = scene.geometry
+    fig, axes = plt.subplots(1, 3, figsize=(14, 5.2), gridspec_kw={"width_ratios": [1, 1, 0.9]})
+    panels = (("bin_wall", check.en_bin, (g.transition_y, g.top_y)),
+              ("hopper_wall", check.en_hopper, (0.0, g.transition_y)))
+    for ax, (wall, en, (low, high)) in zip(axes, panels):
+        y_en = np.linspace(low, high, 200)
+        ax.plot(en(y_en) / 1e3, y_en, "-", color="tab:blue", lw=1.3, label="EN filling")
+        ax.plot(en(y_en, discharge=True) / 1e3, y_en, "-", color="tab:red", lw=1.3,
+                label="EN discharge")
+        y, filling = check.profile(wall)
+        ax.plot(filling / 1e3, y, "o", ms=2.8, color="tab:blue",
+                label=f"computed filling (t = {check.filling_time:g} s)")
+        if check.discharge_times:
+            _, envelope = check.profile(wall, discharge=True)
+            ax.plot(envelope / 1e3, y, "s", ms=2.8, color="tab:red",
+                    label="computed discharge (envelope)")
+        ax.set_xlabel("wall normal pressure $p_n$ (kPa)")
+        ax.set_ylabel("height y (m)")
+        ax.set_title(wall.replace("_", " "))
+        ax.grid(alpha=0.3)
+        ax.legend(fontsize=7.5, loc="best")
+    ax = axes[2]
+    if check.discharge_times:
+        for wall, colour in (("bin_wall", "tab:green"), ("hopper_wall", "tab:purple")):
+            y, computed, en = check.overpressure()[wall]
+            ax.plot(computed, y, ".", ms=3.5, color=colour,
+                    label=f"computed, {wall.replace('_', ' ')}")
+            ax.plot(en, y, "-", color=colour, lw=1.3, label=f"EN, {wall.replace('_', ' ')}")
+        ax.axvline(1.0, color="0.6", lw=0.8)
+        ax.legend(fontsize=7.5, loc="best")
+    else:
+        ax.text(0.5, 0.5, "no discharge in this run", ha="center", va="center",
+                transform=ax.transAxes, color="0.4")
+    ax.axhline(g.transition_y, color="0.7", lw=0.8, ls="--")
+    ax.set_xlabel("discharge / filling pressure")
+    ax.set_ylabel("height y (m)")
+    ax.set_title("overpressure factor")
+    ax.grid(alpha=0.3)
+    return _save(fig, path, f"{scene.name}: wall pressures against EN 1991-4 "
+                            f"({check.forms_used()})")

@@ -450,6 +450,8 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
             if not scene.loading.quasi_static:
                 from .figures import plot_discharge_figures
                 plot_discharge_figures(out / "figures", wall_rows, record.history, scene)
+        from .design import write_report
+        write_report(out, scene, wall_rows, figure=scene.output.figures)
     final = staged.succeed()
     log(f"{scene.name}: {record.steps} steps ({record.retries} retries), "
         f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "

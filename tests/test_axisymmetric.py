@@ -134,3 +134,25 @@ def test_round_discharge_balances_momentum(shared_dir, comm):
     assert flux > 0
     assert problem.mass_flux("outlet") == pytest.approx(flux, rel=1e-12)
 
+
+def test_round_fill_design_report(round_fill):
+    """The report's bin filling ratios are what Janssen predicts for them: the fill follows
+    Janssen with its elastic K = nu / (1 - nu), EN takes K = 1.1 (1 - sin phi), so the
+    ratio over a zone is the two Janssen pressures' (within the fill's 10% band of the
+    Janssen test); the hopper has no closed form to hold it to."""
+    from hopper_fenicsx import design, references
+    scene, result, rows = round_fill
+    text = (result.directory / "report.md").read_text()
+    assert "conical hopper (S = 2)" in text and "this run does not discharge" in text
+    assert (result.directory / "figures" / "design.png").exists()
+    check = design.DesignCheck(scene, rows)
+    g, m = scene.geometry, scene.material
+    for zone in check.zones():
+        if zone.wall != "bin_wall" or zone.name == "upper third":
+            continue
+        y = np.linspace(zone.y_low, zone.y_high, 50)
+        janssen = [references.janssen_pressure(g.top_y - y, m.rho, 9.81, g.hydraulic_radius,
+                                               0.4, K).mean()
+                   for K in (m.lateral_pressure_ratio, check.K)]
+        assert zone.filling_ratio == pytest.approx(janssen[0] / janssen[1], rel=0.10)
+        assert np.isnan(zone.computed_discharge)

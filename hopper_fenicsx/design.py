@@ -1,0 +1,265 @@
+"""The design report: a run's wall pressures against EN 1991-4's filling and discharge
+pressures, zone by zone, as a silo engineer reads them (`report.md`, `figures/design.png`).
+
+What EN 1991-4 is taken to say (mean characteristic values, no partial factors):
+- bin, filling: Janssen with K = 1.1 K0 = 1.1 (1 - sin phi) and the bin's hydraulic radius
+  A/U (B/2 for a plane bin, D/4 for a round one);
+- bin, discharge: the filling pressure times the discharge factor C_h: 1.15 for a slender
+  silo (fill height over bin width h/d >= 2), 1 + 0.15 (h/d - 1) for an intermediate one,
+  1 for a squat one (h/d <= 1); the patch loads are not part of this comparison;
+- hopper: F_f p_v filling and F_e p_v discharge, p_v the slice balance's mean vertical
+  stress from Janssen's at the transition, the wedge forms (S = 1) for a plane scene and the
+  conical ones (S = 2) for a round one; the bottom load magnifier C_b is taken as 1 (a
+  margin EN adds by action class, not a pressure the material makes).
+
+The computed pressures are the wall facets' means (`p_n_facet`): the filling state is the
+run's at rest (a fill's last output, a discharge's t = 0), the discharge state the largest
+value each station reaches over the discharge's output times after t = 0 (EN's discharge
+pressures are an envelope). Pure NumPy on the wall rows: no dolfinx.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from . import references
+from .figures import wall_profile
+
+BIN_ZONES = ("upper third", "middle third", "lower third")
+HOPPER_ZONES = ("upper half", "lower half")
+#: Of the hopper's height below the transition: where the switch pressure is looked for.
+SWITCH_BAND = 0.15
+
+
+def discharge_factor(slenderness: float) -> float:
+    """EN 1991-4's bin discharge factor C_h by the silo's slenderness h/d (see the module)."""
+    if slenderness >= 2.0:
+        return 1.15
+    if slenderness <= 1.0:
+        return 1.0
+    return 1.0 + 0.15 * (slenderness - 1.0)
+
+
+@dataclass(frozen=True)
+class Zone:
+    wall: str
+    name: str
+    y_low: float
+    y_high: float
+    computed_filling: float  # Pa, mean over the zone's stations
+    en_filling: float
+    computed_discharge: float  # nan without a discharge
+    en_discharge: float
+
+    @property
+    def filling_ratio(self) -> float:
+        return self.computed_filling / self.en_filling
+
+    @property
+    def discharge_ratio(self) -> float:
+        return self.computed_discharge / self.en_discharge
+
+
+class DesignCheck:
+    """The EN 1991-4 curves of one scene and its computed profiles (see the module)."""
+
+    def __init__(self, scene, wall_rows: list[dict]):
+        self.scene = scene
+        g, m = scene.geometry, scene.material
+        self.round = g.axisymmetric
+        self.K = references.en1991_lateral_pressure_ratio(m.phi)
+        self.slenderness = g.fill_height / g.bin_width
+        self.C_h = discharge_factor(self.slenderness)
+        self.mu_bin = _mu_w(scene, "bin_wall")
+        self.mu_hopper = _mu_w(scene, "hopper_wall")
+        times = sorted({float(r["time"]) for r in wall_rows})
+        self.discharges = not scene.loading.quasi_static and len(times) > 1
+        self.filling_time = times[0] if self.discharges else times[-1]
+        self.discharge_times = times[1:] if self.discharges else []
+        self.rows = wall_rows
+        self.hopper_info = {
+            "F_f": 1.0 if self.mu_hopper == 0 else references.filling_hopper_factor(
+                self.mu_hopper, g.half_angle),
+            "F_e": references.discharge_hopper_factor(m.phi, self.mu_hopper, g.half_angle),
+            "S": g.hopper_shape_factor,
+        }
+
+    # --- EN 1991-4 ------------------------------------------------------------------------
+    def en_bin(self, y, discharge: bool = False) -> np.ndarray:
+        g, m = self.scene.geometry, self.scene.material
+        p = references.janssen_pressure(g.top_y - np.asarray(y, float), m.rho,
+                                        self.scene.loading.gravity, g.hydraulic_radius,
+                                        self.mu_bin, self.K)
+        return self.C_h * p if discharge else p
+
+    def en_hopper(self, y, discharge: bool = False) -> np.ndarray:
+        g, m = self.scene.geometry, self.scene.material
+        curves = references.hopper_reference_pressures(
+            y, bin_width=g.bin_width, outlet_width=g.outlet_width, half_angle=g.half_angle,
+            fill_height=g.fill_height, rho=m.rho, g=self.scene.loading.gravity, phi=m.phi,
+            mu_w_bin=self.mu_bin, mu_w_hopper=self.mu_hopper, K=self.K,
+            S=g.hopper_shape_factor, hydraulic_radius=g.hydraulic_radius)
+        return curves["discharge" if discharge else "filling"]
+
+    # --- computed -------------------------------------------------------------------------
+    def profile(self, wall: str, discharge: bool = False) -> tuple[np.ndarray, np.ndarray]:
+        """(y, p_n) of the filling state, or the discharge envelope (NaN without one)."""
+        y, p, _ = wall_profile(self.rows, wall, self.filling_time)
+        if not discharge:
+            return y, p
+        if not self.discharge_times:
+            return y, np.full_like(p, np.nan)
+        envelope = np.full_like(p, -np.inf)
+        for t in self.discharge_times:
+            y_t, p_t, _ = wall_profile(self.rows, wall, t)
+            if len(y_t) == len(y) and np.allclose(y_t, y):
+                envelope = np.maximum(envelope, p_t)
+        return y, envelope
+
+    def zones(self) -> list[Zone]:
+        g = self.scene.geometry
+        H, top = g.transition_y, g.top_y
+        out = []
+        walls = (("bin_wall", BIN_ZONES, H, top, self.en_bin),
+                 ("hopper_wall", HOPPER_ZONES, 0.0, H, self.en_hopper))
+        for wall, names, low, high, en in walls:
+            y, filling = self.profile(wall)
+            _, discharge = self.profile(wall, discharge=True)
+            edges = np.linspace(high, low, len(names) + 1)
+            for name, y_high, y_low in zip(names, edges[:-1], edges[1:]):
+                inside = (y >= y_low) & (y <= y_high)
+                if not inside.any():
+                    continue
+                out.append(Zone(wall, name, float(y_low), float(y_high),
+                                float(np.mean(filling[inside])),
+                                float(np.mean(en(y[inside]))),
+                                float(np.mean(discharge[inside])),
+                                float(np.mean(en(y[inside], discharge=True)))))
+        return out
+
+    def switch(self) -> tuple[float, float, float]:
+        """(computed, EN, height): the largest discharge pressure on the hopper wall within
+        SWITCH_BAND of its height below the transition (the corner's own station left out:
+        a re-entrant corner's pressure is singular), against EN's F_e p_vft there."""
+        g = self.scene.geometry
+        H = g.transition_y
+        y, envelope = self.profile("hopper_wall", discharge=True)
+        band = (y >= (1 - SWITCH_BAND) * H) & (y < H - 1e-9)
+        en = float(self.en_hopper(np.array([H]), discharge=True)[0])
+        if not band.any() or not np.isfinite(envelope[band]).any():
+            return math.nan, en, math.nan
+        i = np.flatnonzero(band)[np.argmax(envelope[band])]
+        return float(envelope[i]), en, float(y[i])
+
+    def overpressure(self) -> dict:
+        """wall -> (y, computed discharge / filling, EN's factor at y)."""
+        out = {}
+        for wall, en in (("bin_wall", self.en_bin), ("hopper_wall", self.en_hopper)):
+            y, filling = self.profile(wall)
+            _, discharge = self.profile(wall, discharge=True)
+            with np.errstate(divide="ignore", invalid="ignore"):
+                out[wall] = (y, discharge / filling, en(y, discharge=True) / en(y))
+        return out
+
+    # --- the report -----------------------------------------------------------------------
+    def forms_used(self) -> str:
+        if self.round:
+            return "round silo: circular bin (hydraulic radius D/4), conical hopper (S = 2)"
+        return "plane silo: plane bin (hydraulic radius B/2), wedge hopper (S = 1)"
+
+    def markdown(self) -> str:
+        g, m = self.scene.geometry, self.scene.material
+        lines = [f"# Design report: {self.scene.name}", "",
+                 f"The computed wall pressures against EN 1991-4 ({self.forms_used()}). "
+                 "Mean characteristic values, no partial factors, no patch loads; "
+                 "pressures in kPa, the computed ones the wall facets' means.", "",
+                 "| | |", "|---|---|",
+                 f"| geometry | {g.model}: bin {'diameter' if self.round else 'width'} "
+                 f"{g.bin_width:g} m, fill height {g.fill_height:g} m, hopper half-angle "
+                 f"{g.half_angle:g} deg, outlet {g.outlet_width:g} m |",
+                 f"| material | phi = {m.phi:g} deg, rho = {m.rho:g} kg/m3; walls: bin mu_w = "
+                 f"{self.mu_bin:g}, hopper mu_w = {self.mu_hopper:g} |",
+                 f"| EN 1991-4 | K = 1.1 (1 - sin phi) = {self.K:.3f}; h/d = "
+                 f"{self.slenderness:.2f}, C_h = {self.C_h:.3f}; F_f = "
+                 f"{self.hopper_info['F_f']:.3f}, F_e = {self.hopper_info['F_e']:.3f}, "
+                 f"S = {self.hopper_info['S']:g}, C_b = 1 |",
+                 f"| filling state | t = {self.filling_time:g} s |",
+                 "| discharge state | " + (
+                     f"the envelope over t = {self.discharge_times[0]:g} ... "
+                     f"{self.discharge_times[-1]:g} s ({len(self.discharge_times)} outputs) |"
+                     if self.discharge_times else "none: this run does not discharge |"),
+                 "", "## Zone by zone", "",
+                 "| wall | zone | y (m) | filling | EN filling | ratio | discharge | "
+                 "EN discharge | ratio |", "|---|---|---|---|---|---|---|---|---|"]
+        for z in self.zones():
+            lines.append(
+                f"| {z.wall.replace('_', ' ')} | {z.name} | {z.y_low:.2f}-{z.y_high:.2f} | "
+                f"{z.computed_filling / 1e3:.2f} | {z.en_filling / 1e3:.2f} | "
+                f"{z.filling_ratio:.2f} | {_kpa(z.computed_discharge)} | "
+                f"{z.en_discharge / 1e3:.2f} | {_ratio(z.discharge_ratio)} |")
+        computed, en, y = self.switch()
+        lines += ["", "## The switch pressure at the transition", ""]
+        if math.isfinite(computed):
+            lines.append(f"The largest discharge pressure on the hopper wall within "
+                         f"{100 * SWITCH_BAND:g}% of its height below the transition: "
+                         f"**{computed / 1e3:.2f} kPa** at y = {y:.3f} m, against EN's "
+                         f"F_e p_vft = {en / 1e3:.2f} kPa at the transition "
+                         f"(ratio {computed / en:.2f}).")
+        else:
+            lines.append(f"No discharge: EN's F_e p_vft at the transition is "
+                         f"{en / 1e3:.2f} kPa.")
+        lines += ["", "## The discharge overpressure factor", ""]
+        if self.discharge_times:
+            lines += ["Discharge over filling pressure, computed against EN's factor "
+                      "(C_h on the bin, F_e / F_f on the hopper), mean and largest by wall:",
+                      "", "| wall | computed mean | computed largest | EN |",
+                      "|---|---|---|---|"]
+            for wall, (_, computed_f, en_f) in self.overpressure().items():
+                finite = np.isfinite(computed_f)
+                if finite.any():
+                    lines.append(f"| {wall.replace('_', ' ')} | "
+                                 f"{np.mean(computed_f[finite]):.2f} | "
+                                 f"{np.max(computed_f[finite]):.2f} | "
+                                 f"{np.nanmean(en_f):.2f} |")
+        else:
+            lines.append("Not computed: this run does not discharge.")
+        lines += ["", "The figure: `figures/design.png`.", ""]
+        return "\n".join(lines)
+
+
+def _mu_w(scene, wall: str) -> float:
+    return float(getattr(scene.boundaries.get(wall), "mu_w", 0.0) or 0.0)
+
+
+def _kpa(value: float) -> str:
+    return f"{value / 1e3:.2f}" if math.isfinite(value) else "-"
+
+
+def _ratio(value: float) -> str:
+    return f"{value:.2f}" if math.isfinite(value) else "-"
+
+
+def applies(scene) -> bool:
+    """A report needs the scene's bin-hopper (not a mesh of the user's) with both walls."""
+    mesh = scene.mesh
+    return (not (mesh.file or mesh.script or mesh.polygon)
+            and {"bin_wall", "hopper_wall"} <= set(scene.boundaries)
+            and scene.material.phi > 0)
+
+
+def write_report(directory: Path, scene, wall_rows: list[dict], figure: bool = True) -> list:
+    """report.md (and figures/design.png) into `directory`; the paths written, none where
+    the report does not apply."""
+    if not applies(scene) or not wall_rows:
+        return []
+    check = DesignCheck(scene, wall_rows)
+    path = Path(directory) / "report.md"
+    path.write_text(check.markdown())
+    written = [path]
+    if figure:
+        from .figures import plot_design
+        written.append(plot_design(Path(directory) / "figures" / "design.png", check))
+    return written
