@@ -230,6 +230,28 @@ class DesignCheck:
         return "\n".join(lines)
 
 
+def flow_section(flow: dict | None) -> str:
+    """The report's flow-pattern section (flow_pattern.py's reading of the last state)."""
+    if flow is None:
+        return ""
+    share = 100 * flow["threshold_share"]
+    lines = ["## The flow pattern", "",
+             f"**{flow['pattern']}** at the end of the run: the outlet's mean speed "
+             f"{flow['outlet_speed']:.4g} m/s; at rest (|v| below {share:g}% of it) "
+             f"{100 * flow['stagnant_share']:.1f}% of the hopper's volume"]
+    if flow["stagnant_y"]:
+        lines[-1] += (f", between y = {flow['stagnant_y'][0]:.3f} and "
+                      f"{flow['stagnant_y'][1]:.3f} m")
+    lines[-1] += (f"; the hopper wall slides along {100 * flow['wall_sliding_share']:.1f}% of "
+                  "its length")
+    if flow["wall_stuck_y"]:
+        lines[-1] += (f", stuck between y = {flow['wall_stuck_y'][0]:.3f} and "
+                      f"{flow['wall_stuck_y'][1]:.3f} m")
+    lines[-1] += ". Mass flow: the wall slides along its whole length and nothing in the "
+    lines[-1] += "hopper is at rest; anything else is funnel flow."
+    return "\n".join(lines + [""])
+
+
 def _mu_w(scene, wall: str) -> float:
     return float(getattr(scene.boundaries.get(wall), "mu_w", 0.0) or 0.0)
 
@@ -250,14 +272,15 @@ def applies(scene) -> bool:
             and scene.material.phi > 0)
 
 
-def write_report(directory: Path, scene, wall_rows: list[dict], figure: bool = True) -> list:
+def write_report(directory: Path, scene, wall_rows: list[dict], figure: bool = True,
+                 flow: dict | None = None) -> list:
     """report.md (and figures/design.png) into `directory`; the paths written, none where
-    the report does not apply."""
+    the report does not apply. `flow`: the run's flow pattern (flow_pattern.py), if read."""
     if not applies(scene) or not wall_rows:
         return []
     check = DesignCheck(scene, wall_rows)
     path = Path(directory) / "report.md"
-    path.write_text(check.markdown())
+    path.write_text(check.markdown() + flow_section(flow))
     written = [path]
     if figure:
         from .figures import plot_design

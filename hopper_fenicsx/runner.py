@@ -19,7 +19,7 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from . import blas, compat, io
+from . import blas, compat, design, io
 from .errors import SceneError, SolverError
 from .launcher import FORWARDED, LAUNCHED
 from .problem import Problem, check_mesh_names, prepare_mesh_file
@@ -400,6 +400,11 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
     with problem.committed_state():
         weight = problem.weight()
         reactions = problem.vertical_reactions()
+        flow = None
+        if not scene.loading.quasi_static and design.applies(scene):
+            from .flow_pattern import flow_pattern
+            last = max((r["time"] for r in wall_rows), default=None)
+            flow = flow_pattern(problem, [r for r in wall_rows if r["time"] == last])
     momentum_rate = problem.momentum_rate_vertical()
     total = sum(reactions.values())
     converged = [h for h in record.history if h["converged"]]
@@ -439,6 +444,8 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         summary["final_inflow_rate"] = converged[-1]["inflow_rate"]
     if time_error_estimate is not None:
         summary["time_error_estimate"] = time_error_estimate
+    if flow is not None:
+        summary["flow_pattern"] = flow
     # The work-precision study's errors for this mesh, degree and dt, where it studied
     # this scene (known_errors); null where it did not.
     summary["study_errors"] = known_errors.lookup(scene)
@@ -450,8 +457,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
             if not scene.loading.quasi_static:
                 from .figures import plot_discharge_figures
                 plot_discharge_figures(out / "figures", wall_rows, record.history, scene)
-        from .design import write_report
-        write_report(out, scene, wall_rows, figure=scene.output.figures)
+        design.write_report(out, scene, wall_rows, figure=scene.output.figures, flow=flow)
     final = staged.succeed()
     log(f"{scene.name}: {record.steps} steps ({record.retries} retries), "
         f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
