@@ -290,7 +290,9 @@ def plot_hopper_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Pa
             notes = [f"No EN 1991-4 reference: {err}"]
         else:
             refs = {k: (y, v / 1e3) for k, v in curves.items()}
-            notes = [f"EN 1991-4 \u00a76.3, plane hopper, full gravity g = {g:g} m/s$^2$:",
+            shape = ("conical hopper (S = 2)" if geometry.axisymmetric
+                     else "plane hopper (S = 1)")
+            notes = [f"EN 1991-4 \u00a76.3, {shape}, full gravity g = {g:g} m/s$^2$:",
                      "  $p_n = F\\,p_v(x)$, x measured up from the virtual apex,",
                      f"  apex-to-transition height $h_h$ = {info['h_h']:.3f} m",
                      f"  ({info['h_h'] - geometry.transition_y:.3f} m below the outlet),",

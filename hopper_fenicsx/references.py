@@ -117,3 +117,14 @@ def hopper_reference_pressures(y, *, bin_width: float, outlet_width: float, half
                                             S=S), dtype=float)
         out[name] = np.where(inside, p, np.nan)
     return out
+
+
+def jenike_conical_bound(mu_w, delta_deg: float):
+    """The steepest-wall limit of mass flow in a conical hopper: Jenike's bound in Arnold and
+    McLean's closed form, beta_c = (180 deg - acos((1 - sin delta) / (2 sin delta))) / 2 -
+    phi_w (phi_w = atan mu_w, delta the effective angle of internal friction), in degrees;
+    0 where no half-angle gives mass flow."""
+    delta = math.radians(delta_deg)
+    ratio = (1.0 - math.sin(delta)) / (2.0 * math.sin(delta))
+    apex = 0.5 * (180.0 - math.degrees(math.acos(min(1.0, ratio))))
+    return np.maximum(apex - np.degrees(np.arctan(np.asarray(mu_w, dtype=float))), 0.0)

@@ -57,3 +57,32 @@ def test_wall_sliding_share_weighs_stations_by_length_and_skips_the_corners():
     share, _ = fp._wall_sliding(mirrored, threshold=0.01)
     assert share == pytest.approx(0.75)
     assert np.allclose(fp._station_lengths(np.array([0.0, 1.0, 3.0])), [0.5, 1.5, 1.0])
+
+
+def test_the_study_places_the_boundary_between_its_points(tmp_path):
+    """The chart's computed boundary at each friction: the flattest mass-flow point and
+    the steepest funnel-flow one; the Jenike cone bound beside it (60 - phi_w degrees at
+    delta = 30: acos(1/2) = 60)."""
+    from hopper_fenicsx.references import jenike_conical_bound
+    from hopper_fenicsx.studies import flow_pattern as study
+    P = study.Point
+    points = [P("axisymmetric", 20, 0.1, "mass flow"), P("axisymmetric", 45, 0.1, "mass flow"),
+              P("axisymmetric", 60, 0.1, "funnel flow"), P("axisymmetric", 20, 0.6, "funnel flow"),
+              P("axisymmetric", 45, 0.6, "funnel flow"), P("full", 60, 0.6, "stopped: step 3")]
+    bounds = study.boundary_between(points, "axisymmetric")
+    assert bounds[0.1] == (45, 60)
+    assert np.isnan(bounds[0.6][0]) and bounds[0.6][1] == 20
+    assert jenike_conical_bound(0.0, 30.0) == pytest.approx(60.0)
+    assert jenike_conical_bound(0.4, 30.0) == pytest.approx(60.0 - np.degrees(np.arctan(0.4)))
+    study.write_outputs(points, tmp_path)
+    text = (tmp_path / "flow_pattern.md").read_text()
+    assert "| cone (round) | 0.1 | 45 | 60 | 54.3 |" in text
+    assert "stopped: step 3" in text and (tmp_path / "flow_pattern.png").exists()
+
+
+def test_the_study_refuses_a_folder_in_use(tmp_path, capsys):
+    from hopper_fenicsx.studies import main
+    (tmp_path / "mine.txt").write_text("kept")
+    assert main(["flow-pattern", "-o", str(tmp_path)]) == 2
+    assert "-o" in capsys.readouterr().err
+    assert (tmp_path / "mine.txt").read_text() == "kept"

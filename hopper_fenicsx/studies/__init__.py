@@ -9,7 +9,8 @@ import importlib
 import sys
 
 # name -> module (imported on use: a study pulls in dolfinx and matplotlib)
-STUDIES = {"work-precision": "work_precision", "stability": "stability"}
+STUDIES = {"work-precision": "work_precision", "stability": "stability",
+           "flow-pattern": "flow_pattern"}
 
 
 def main(argv: list[str]) -> int:
