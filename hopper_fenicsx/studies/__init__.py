@@ -13,6 +13,17 @@ STUDIES = {"work-precision": "work_precision", "stability": "stability",
            "flow-pattern": "flow_pattern"}
 
 
+def folder_in_use(output) -> str | None:
+    """The one-line refusal for a study's `-o` that exists and is not an empty folder (a
+    study never writes into, or replaces, a folder that holds anything); None if free."""
+    from pathlib import Path
+    output = Path(output)
+    if output.exists() and (not output.is_dir() or any(output.iterdir())):
+        return (f"error: -o: {output} exists and is not an empty folder; a study writes "
+                "into a new or empty folder")
+    return None
+
+
 def main(argv: list[str]) -> int:
     """`run.py study NAME [ARGS]`: the named study's own command line."""
     if not argv or argv[0] not in STUDIES:

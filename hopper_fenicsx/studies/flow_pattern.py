@@ -32,6 +32,8 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
+from . import folder_in_use
+
 HALF_ANGLES = (10.0, 20.0, 30.0, 45.0, 60.0)
 MU_WS = (0.1, 0.25, 0.4, 0.6)
 MODELS = ("full", "axisymmetric")
@@ -189,15 +191,15 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="run.py study flow-pattern",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("-o", "--output", required=True)
-    parser.add_argument("--quick", action="store_true", help="4 wedge points (the suite's)")
+    parser.add_argument("--quick", action="store_true", help="4 wedge points (about a minute on 2 ranks)")
     parser.add_argument("--t-end", type=float, default=T_END)
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
     output = Path(args.output)
-    if output.exists() and (not output.is_dir() or any(output.iterdir())):
+    refusal = folder_in_use(output)
+    if refusal:
         if comm.rank == 0:
-            print(f"error: -o: {output} exists and is not an empty folder; a study writes "
-                  "into a new or empty folder", file=sys.stderr)
+            print(refusal, file=sys.stderr)
         return 2
     if not args.t_end > 0:
         if comm.rank == 0:

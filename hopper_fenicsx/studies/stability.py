@@ -49,6 +49,8 @@ from pathlib import Path
 
 import numpy as np
 
+from . import folder_in_use
+
 ROOT = Path(__file__).resolve().parents[2]
 TIME_LIMIT = 600.0  # s per case
 MEMORY_LIMIT = 4 * 2 ** 30  # bytes of address space per case
@@ -380,9 +382,9 @@ def main(argv: list[str]) -> int:
             return 2
         cases = [c for c in CASES if c.name in wanted]
     output = Path(args.output)
-    if output.exists() and (not output.is_dir() or any(output.iterdir())):
-        print(f"error: -o: {output} exists and is not an empty folder; a study writes into "
-              "a new or empty folder", file=sys.stderr)
+    refusal = folder_in_use(output)
+    if refusal:
+        print(refusal, file=sys.stderr)
         return 2
     run_atlas(cases, output, jobs=max(1, args.jobs))
     return 0
