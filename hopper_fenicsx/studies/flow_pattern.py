@@ -191,7 +191,8 @@ def main(argv: list[str]) -> int:
     parser = argparse.ArgumentParser(prog="run.py study flow-pattern",
                                      description=__doc__.splitlines()[0])
     parser.add_argument("-o", "--output", required=True)
-    parser.add_argument("--quick", action="store_true", help="4 wedge points (about a minute on 2 ranks)")
+    parser.add_argument("--quick", action="store_true",
+                        help="4 wedge points (about a minute on 2 ranks)")
     parser.add_argument("--t-end", type=float, default=T_END)
     args = parser.parse_args(argv)
     comm = MPI.COMM_WORLD
