@@ -109,6 +109,15 @@ def boundary_between(points: list[Point], model: str) -> dict:
     return out
 
 
+def read_points(path) -> list[Point]:
+    """The points of a study's flow_pattern.csv (to redraw its chart)."""
+    with open(path, newline="") as f:
+        rows = list(csv.DictReader(f))
+    numbers = {"half_angle", "mu_w", "stagnant_share", "wall_sliding_share", "outlet_speed",
+               "runtime_s"}
+    return [Point(**{k: float(v) if k in numbers else v for k, v in r.items()}) for r in rows]
+
+
 def write_outputs(points: list[Point], directory: Path) -> None:
     directory.mkdir(parents=True, exist_ok=True)
     with open(directory / "flow_pattern.csv", "w", newline="") as f:
@@ -161,9 +170,10 @@ def plot(points: list[Point], path: Path) -> None:
                        label=f"computed: {pattern}", **style)
             for p in sel:
                 if pattern == "funnel flow":
-                    ax.annotate(f"{100 * p.stagnant_share:.0f}%", (p.half_angle, p.mu_w),
-                                xytext=(5, 4), textcoords="offset points", fontsize=7,
-                                color="tab:red")
+                    ax.annotate(f"{100 * p.stagnant_share:.0f} / "
+                                f"{100 * p.wall_sliding_share:.0f}",
+                                (p.half_angle, p.mu_w), xytext=(4, 5),
+                                textcoords="offset points", fontsize=6.5, color="tab:red")
         other = [p for p in mine if p.pattern not in ("mass flow", "funnel flow")]
         if other:
             ax.scatter([p.half_angle for p in other], [p.mu_w for p in other], s=55,
@@ -179,9 +189,9 @@ def plot(points: list[Point], path: Path) -> None:
         ax.set_ylabel(r"hopper wall friction $\mu_w$")
         ax.set_title(SHAPES[model])
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7.5, loc="upper right")
-    fig.suptitle("Flow pattern of the discharge (funnel-flow points: % of the hopper at rest); "
-                 "EN 1991-4's Figure 3.5 not drawn", fontsize=10)
+        ax.legend(fontsize=7.5, loc="upper center", bbox_to_anchor=(0.5, -0.14), ncol=2)
+    fig.suptitle("Flow pattern of the discharge; at a funnel-flow point: % of the hopper at "
+                 "rest / % of its wall sliding. EN 1991-4's Figure 3.5 not drawn", fontsize=9.5)
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
