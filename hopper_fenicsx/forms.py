@@ -6,8 +6,9 @@ Sign and storage conventions (shared with `material.py`):
 - the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v;
 - an axisymmetric scene (geometry.model = "axisymmetric") reads x as the radius r and y as
   the height z of a meridian section: the third component is then the hoop one (strain
-  rate v_r / r), and every integral carries the weight r (FormContext's measures), so its
-  totals are per radian of the circumference.
+  rate v_r / r), and every integral carries the weight r (FormContext's measures): an
+  assembled integral is per radian of the circumference, and the totals a run reports are
+  that times FormContext.around (2 pi).
 
 The residual of a step is `F(v; w) = sum(terms.values())`; its Jacobian is derived from the
 same sum, so a term that is absent from the dictionary is absent from both.

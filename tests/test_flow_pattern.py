@@ -7,15 +7,13 @@ import pytest
 from hopper_fenicsx import flow_pattern as fp
 from hopper_fenicsx import load_scene, run_scene
 
-pytestmark = pytest.mark.parallel
-
-
 def discharge(shared_dir, comm, name, overrides):
     scene = load_scene("discharge", overrides + ["time.t_end=0.1", "output.times=[]",
                                                  "output.xdmf=false", "output.figures=false"])
     return run_scene(scene, shared_dir / name, comm, quiet=True)
 
 
+@pytest.mark.parallel
 def test_the_paper_hopper_is_mass_flow(shared_dir, comm):
     result = discharge(shared_dir, comm, "mass_flow", [])
     flow = result.summary["flow_pattern"]
@@ -28,6 +26,7 @@ def test_the_paper_hopper_is_mass_flow(shared_dir, comm):
         assert "**mass flow**" in (result.directory / "report.md").read_text()
 
 
+@pytest.mark.parallel
 def test_a_flat_rough_hopper_is_funnel_flow(shared_dir, comm):
     result = discharge(shared_dir, comm, "funnel_flow",
                        ["geometry.half_angle=60", "boundaries.hopper_wall.mu_w=0.6"])
