@@ -243,7 +243,8 @@ def flow_section(flow: dict | None) -> str:
         lines[-1] += (f", between y = {flow['stagnant_y'][0]:.3f} and "
                       f"{flow['stagnant_y'][1]:.3f} m")
     lines[-1] += (f"; the hopper wall slides along {100 * flow['wall_sliding_share']:.1f}% of "
-                  "its length")
+                  f"its length (the {100 * flow['corner_share']:g}% next to each of its corners "
+                  "left out)")
     if flow["wall_stuck_y"]:
         lines[-1] += (f", stuck between y = {flow['wall_stuck_y'][0]:.3f} and "
                       f"{flow['wall_stuck_y'][1]:.3f} m")

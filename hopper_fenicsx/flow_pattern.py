@@ -10,9 +10,14 @@ The outlet's mean speed is its mass rate over rho and its area (the whole outlet
 around in a round silo). The stagnant zone is measured by the hopper's cells (those whose
 centroid lies below the transition), each at its centroid's speed, weighed by its volume
 (r dA in a round silo); the wall by its stations' sliding speed |v_t| against the same
-threshold, weighed by the length each station stands for; its two end stations are left
-out, corners it shares with the bin wall and the outlet, whose nodal normal is neither
-wall's. Collective.
+threshold, weighed by the length each station stands for. The CORNER share of the wall's
+length next to each end is left out: the corners it shares with the bin wall and the
+outlet are singular (the transition is re-entrant), and there a station or two below the
+transition stuck in runs whose wall otherwise slid from end to end (the round silo of the
+paper's dimensions at 2 s: 98.3% of the wall sliding, nothing at rest, its one stuck
+station 0.025 m along the wall from the transition, within the 0.04 m left out; a round
+silo of 1.6 m: 98.0%, stuck within 0.04 m of the 0.077 m left out). The stability atlas
+leaves out the same share for its pressure bound. Collective.
 """
 from __future__ import annotations
 
@@ -30,6 +35,8 @@ STAGNANT_SHARE = 0.01
 #: A hopper with less than this share of its volume stagnant has no stagnant zone (the
 #: outlet's corner cells, the wall's own cells at a stuck node).
 NO_ZONE = 1e-3
+#: The share of the hopper wall's length next to each end that the sliding test leaves out.
+CORNER = 0.05
 
 
 def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
@@ -77,6 +84,7 @@ def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
         "wall_sliding_share": sliding_share,
         "wall_stuck_y": stuck_y,
         "threshold_share": STAGNANT_SHARE,
+        "corner_share": CORNER,
     }
 
 
@@ -101,7 +109,11 @@ def _wall_sliding(wall_rows: list[dict], threshold: float):
     for side in (-1.0, 1.0):
         wall = sorted((r for r in wall_rows if r["wall"] == "hopper_wall"
                        and np.sign(float(r["x"]) or 1.0) == side), key=lambda r: r["s"])
-        wall = wall[1:-1]  # the corners
+        if not wall:
+            continue
+        ends = float(wall[0]["s"]), float(wall[-1]["s"])
+        margin = CORNER * (ends[1] - ends[0])
+        wall = [r for r in wall if ends[0] + margin < float(r["s"]) < ends[1] - margin]
         if not wall:
             continue
         length = _station_lengths(np.array([float(r["s"]) for r in wall]))

@@ -44,8 +44,9 @@ def row(x, s, y, v_t):
 
 
 def test_wall_sliding_share_weighs_stations_by_length_and_skips_the_corners():
-    # One wall, stations at s = 0, 1, 2, 3, 4: the ends are corners; of the three inner
-    # stations (lengths 1, 1, 1 after the corners go: 0.5, 1, 0.5) the middle one is stuck.
+    # One wall, stations at s = 0, 1, 2, 3, 4: within 5% of its length from each end (the
+    # stations at s = 0 and 4) are the corners; of the three inner stations (lengths
+    # 0.5, 1, 0.5) the middle one is stuck.
     rows = [row(0.3, s, 1 - 0.1 * s, v) for s, v in
             zip(range(5), (0.0, 1.0, 0.001, 1.0, 0.0))]
     share, stuck = fp._wall_sliding(rows, threshold=0.01)
