@@ -80,6 +80,7 @@ class DesignCheck:
         self.filling_time = times[0] if self.discharges else times[-1]
         self.discharge_times = times[1:] if self.discharges else []
         self.rows = wall_rows
+        self._profiles = {}
         self.hopper_info = {
             "F_f": 1.0 if self.mu_hopper == 0 else references.filling_hopper_factor(
                 self.mu_hopper, g.half_angle),
@@ -106,7 +107,15 @@ class DesignCheck:
 
     # --- computed -------------------------------------------------------------------------
     def profile(self, wall: str, discharge: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """(y, p_n) of the filling state, or the discharge envelope (NaN without one)."""
+        """(y, p_n) of the filling state, or the discharge envelope (NaN without one).
+        Kept once made: the zones, the switch, the overpressure and the figure all read
+        the same profiles, and an envelope walks every output time's rows."""
+        key = (wall, discharge)
+        if key not in self._profiles:
+            self._profiles[key] = self._profile(wall, discharge)
+        return self._profiles[key]
+
+    def _profile(self, wall: str, discharge: bool) -> tuple[np.ndarray, np.ndarray]:
         y, p, _ = wall_profile(self.rows, wall, self.filling_time)
         if not discharge:
             return y, p

@@ -461,8 +461,9 @@ def plot_design(path: Path, check) -> Path:
         ax.legend(fontsize=7.5, loc="best")
     ax = axes[2]
     if check.discharge_times:
+        factors = check.overpressure()
         for wall, colour in (("bin_wall", "tab:green"), ("hopper_wall", "tab:purple")):
-            y, computed, en = check.overpressure()[wall]
+            y, computed, en = factors[wall]
             ax.plot(computed, y, ".", ms=3.5, color=colour,
                     label=f"computed, {wall.replace('_', ' ')}")
             ax.plot(en, y, "-", color=colour, lw=1.3, label=f"EN, {wall.replace('_', ' ')}")
