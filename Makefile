@@ -39,7 +39,7 @@ test-debian13:  ## the suite against Debian 13's dolfinx 0.9 (chroot, built once
 	$(DEBIAN13_ENV) . -- mpirun -n 2 python3 -m pytest -q -m parallel -p no:cacheprovider tests
 
 meshes:  ## regenerate the stored default meshes
-	$(PYTHON) -m hopper_fenicsx.geometry --out meshes
+	$(PYTHON) -m hopper_fenicsx.mesh.geometry --out meshes
 
 benchmark:
 	$(PYTHON) benchmarks/return_map_throughput.py

@@ -1,11 +1,11 @@
 #!/usr/bin/python3
 """Command line: run.py SCENE [-o DIR] [--set KEY=VALUE ...] [--petsc "..."], or
 run.py study NAME [...] (hopper_fenicsx.studies: work-precision, stability, flow-pattern);
-`run.py -n N ...` runs either on N MPI ranks (hopper_fenicsx.launcher: mpirun, with a clean Ctrl-C)."""
+`run.py -n N ...` runs either on N MPI ranks (hopper_fenicsx.cli.launcher: mpirun, with a clean Ctrl-C)."""
 import os
 import sys
 
-from hopper_fenicsx.launcher import launch, split_ranks
+from hopper_fenicsx.cli.launcher import launch, split_ranks
 
 if __name__ == "__main__":
     try:
@@ -15,5 +15,5 @@ if __name__ == "__main__":
         sys.exit(2)
     if ranks is not None:
         sys.exit(launch(ranks, rest, os.path.abspath(__file__)))
-    from hopper_fenicsx.runner import main  # MPI starts here, in the ranks only
+    from hopper_fenicsx.cli.main import main  # MPI starts here, in the ranks only
     sys.exit(main())

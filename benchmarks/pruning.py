@@ -22,7 +22,7 @@ from pathlib import Path
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
-from hopper_fenicsx.io import read_csv  # noqa: E402
+from hopper_fenicsx.outputs.io import read_csv  # noqa: E402
 
 QUIET = ["output.xdmf=false", "output.figures=false"]
 OPENING = ["time.t_end=0.1", "output.times=[0.05]"]

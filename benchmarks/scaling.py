@@ -33,7 +33,7 @@ from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
-from hopper_fenicsx import launcher  # noqa: E402  (no MPI: the ranks start it)
+from hopper_fenicsx.cli import launcher  # noqa: E402  (no MPI: the ranks start it)
 
 
 def run_case(h: float, linear: str, steps: int, overrides: list[str]) -> None:

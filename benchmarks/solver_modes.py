@@ -18,14 +18,13 @@ import sys
 import tempfile
 from pathlib import Path
 
-import numpy as np
 from mpi4py import MPI
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hopper_fenicsx import load_scene, run_scene  # noqa: E402
 from hopper_fenicsx.errors import SolverError  # noqa: E402
-from hopper_fenicsx.io import read_csv  # noqa: E402
+from hopper_fenicsx.outputs.io import read_csv  # noqa: E402
 
 MODES = {
     "newton": ["solver.jacobian=newton", "solver.linear=direct"],

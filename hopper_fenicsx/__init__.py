@@ -4,12 +4,12 @@ The Python API: `load_scene` (a built-in name or a TOML file, with overrides), `
 (frozen dataclasses, `Scene.replace`), `run_scene` (writes the output contract and returns
 the summary and the wall stations).
 """
-from .errors import SceneError, SolverError
-from .scene import Scene, load_scene, scene_from_dict
+from hopper_fenicsx.errors import SceneError, SolverError
+from hopper_fenicsx.scene.spec import Scene, load_scene, scene_from_dict
 
 
 def run_scene(*args, **kwargs):
-    from .runner import run_scene as _run  # dolfinx is imported only when a run starts
+    from hopper_fenicsx.run.runner import run_scene as _run  # dolfinx is imported only when a run starts
     return _run(*args, **kwargs)
 
 

@@ -17,7 +17,7 @@ if os.geteuid() == 0:  # the tests that start mpirun themselves (as the Makefile
     os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT", "1")
     os.environ.setdefault("OMPI_ALLOW_RUN_AS_ROOT_CONFIRM", "1")
 
-from hopper_fenicsx.scene import SolverSpec  # noqa: E402
+from hopper_fenicsx.scene.spec import SolverSpec  # noqa: E402
 
 # The force tolerance (of the weight) every default run solves to; no built-in scene sets
 # its own. Tests that compare two solves bound their difference by multiples of it.

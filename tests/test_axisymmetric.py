@@ -7,9 +7,9 @@ import pytest
 from mpi4py import MPI
 
 from hopper_fenicsx import load_scene, run_scene
-from hopper_fenicsx.io import read_csv
-from hopper_fenicsx.references import janssen_pressure
-from hopper_fenicsx.scene import scene_from_dict
+from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.silo.references import janssen_pressure
+from hopper_fenicsx.scene.spec import scene_from_dict
 
 pytestmark = pytest.mark.parallel
 
@@ -140,7 +140,8 @@ def test_round_fill_design_report(round_fill):
     Janssen with its elastic K = nu / (1 - nu), EN takes K = 1.1 (1 - sin phi), so the
     ratio over a zone is the two Janssen pressures' (within the fill's 10% band of the
     Janssen test); the hopper has no closed form to hold it to."""
-    from hopper_fenicsx import design, references
+    from hopper_fenicsx.silo import design
+    from hopper_fenicsx.silo import references
     scene, result, rows = round_fill
     text = (result.directory / "report.md").read_text()
     assert "conical hopper (S = 2)" in text and "this run does not discharge" in text

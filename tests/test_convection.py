@@ -37,8 +37,8 @@ class Problem:
         import ufl
         from petsc4py import PETSc
 
-        from hopper_fenicsx import compat
-        from hopper_fenicsx.convection import StressConvection
+        from hopper_fenicsx.platform import compat
+        from hopper_fenicsx.model.convection import StressConvection
 
         self.comm, self.time = comm, 0.0
         self.mesh = dolfinx.mesh.create_unit_square(comm, N, N)

@@ -3,7 +3,9 @@ closed forms they come from, and the report of a round fill against Janssen's ra
 import numpy as np
 import pytest
 
-from hopper_fenicsx import design, load_scene, references
+from hopper_fenicsx import load_scene
+from hopper_fenicsx.silo import design
+from hopper_fenicsx.silo import references
 
 
 @pytest.mark.parametrize("slenderness, C_h", [(3.0, 1.15), (2.0, 1.15), (1.5, 1.075),

@@ -12,7 +12,7 @@ import pytest
 
 from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
-from hopper_fenicsx.io import HISTORY_COLUMNS, read_csv
+from hopper_fenicsx.outputs.io import HISTORY_COLUMNS, read_csv
 
 pytestmark = pytest.mark.parallel
 

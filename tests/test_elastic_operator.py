@@ -16,8 +16,10 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from hopper_fenicsx import compat, forms, pruning
-from hopper_fenicsx.scene import MaterialSpec
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.model import forms
+from hopper_fenicsx.model import pruning
+from hopper_fenicsx.scene.spec import MaterialSpec
 
 pytestmark = pytest.mark.parallel
 

@@ -11,11 +11,11 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx.errors import SceneError
-from hopper_fenicsx.expressions import constant_or_parse, parse
+from hopper_fenicsx.scene.expressions import constant_or_parse, parse
 
 VARS = ("t", "x", "y")
 FIELD = "inflow.velocity"
-MODULE = Path(__file__).resolve().parents[1] / "hopper_fenicsx" / "expressions.py"
+MODULE = Path(__file__).resolve().parents[1] / "hopper_fenicsx" / "scene" / "expressions.py"
 
 
 def values(text, **arrays):
@@ -151,10 +151,10 @@ def test_ufl_on_a_one_cell_mesh():
 
 def test_module_imports_without_ufl_or_dolfinx():
     code = ("import sys; sys.modules.update(ufl=None, dolfinx=None); "
-            "import hopper_fenicsx.expressions as m; "
+            "import hopper_fenicsx.scene.expressions as m; "
             "print(m.parse('sin(t)', ('t',), 'f').numpy(t=0.0))")
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True,
-                          cwd=MODULE.parents[1], timeout=120)
+                          cwd=MODULE.parents[2], timeout=120)
     assert done.returncode == 0, done.stderr
     assert done.stdout.strip() == "0.0"
 

@@ -6,9 +6,10 @@ import pytest
 import ufl
 
 from conftest import SOLVER_ATOL, station_pressures
-from hopper_fenicsx import compat, load_scene, run_scene
-from hopper_fenicsx.io import read_csv
-from hopper_fenicsx.references import janssen_pressure
+from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.silo.references import janssen_pressure
 
 pytestmark = pytest.mark.parallel
 

@@ -4,7 +4,7 @@ with a stagnant zone along its wall; the wall's sliding share by station length.
 import numpy as np
 import pytest
 
-from hopper_fenicsx import flow_pattern as fp
+from hopper_fenicsx.silo import flow_pattern as fp
 from hopper_fenicsx import load_scene, run_scene
 
 def discharge(shared_dir, comm, name, overrides):
@@ -63,7 +63,7 @@ def test_the_study_places_the_boundary_between_its_points(tmp_path):
     """The chart's computed boundary at each friction: the flattest mass-flow point and
     the steepest funnel-flow one; the Jenike cone bound beside it (60 - phi_w degrees at
     delta = 30: acos(1/2) = 60)."""
-    from hopper_fenicsx.references import jenike_conical_bound
+    from hopper_fenicsx.silo.references import jenike_conical_bound
     from hopper_fenicsx.studies import flow_pattern as study
     P = study.Point
     points = [P("axisymmetric", 20, 0.1, "mass flow"), P("axisymmetric", 45, 0.1, "mass flow"),

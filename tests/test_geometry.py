@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx.errors import SceneError
-from hopper_fenicsx.geometry import (
+from hopper_fenicsx.mesh.geometry import (
     BOUNDARY_TAGS,
     DEFAULT_MESHES,
     BinHopper,
@@ -85,7 +85,7 @@ def segment_lengths(x, seg):
 def default_mesh(request):
     name = request.param
     path = MESH_DIR / f"{name}.msh"
-    assert path.exists(), f"{path} missing: run /usr/bin/python3 -m hopper_fenicsx.geometry"
+    assert path.exists(), f"{path} missing: run /usr/bin/python3 -m hopper_fenicsx.mesh.geometry"
     return DEFAULT_MESHES[name], path
 
 

@@ -18,8 +18,9 @@ import numpy as np
 import pytest
 from mpi4py import MPI
 
-from hopper_fenicsx import compat, load_scene, run_scene
-from hopper_fenicsx.solver import StepSolver
+from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.numerics.solver import StepSolver
 
 pytestmark = pytest.mark.parallel
 
@@ -106,7 +107,7 @@ def taylor_remainders(solver, x, w):
 
 def composition(problem, comm):
     """Global counts of the iterate's return-map regions and of sliding/stuck wall nodes."""
-    from hopper_fenicsx import material
+    from hopper_fenicsx.materials import mohr_coulomb as material
     region = problem.material._result.region
     counts = {name: comm.allreduce(int(np.sum(region == code))) for name, code in
               (("elastic", material.ELASTIC), ("plane", material.PLANE),

@@ -5,7 +5,7 @@ import json
 import pytest
 
 from hopper_fenicsx import load_scene
-from hopper_fenicsx.known_errors import KNOWN, build, fingerprint, lookup
+from hopper_fenicsx.outputs.known_errors import KNOWN, build, fingerprint, lookup
 
 
 def rows():

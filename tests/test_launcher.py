@@ -8,7 +8,7 @@ import sys
 import pytest
 
 from conftest import ROOT
-from hopper_fenicsx.launcher import relay_stderr, split_ranks
+from hopper_fenicsx.cli.launcher import relay_stderr, split_ranks
 
 
 @pytest.mark.parametrize("argv, expected", [

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx.errors import SceneError
-from hopper_fenicsx.material import (
+from hopper_fenicsx.materials.mohr_coulomb import (
     APEX,
     EDGE_COMPRESSION,
     EDGE_EXTENSION,

@@ -3,7 +3,7 @@ discharge), and only rank 0 prints."""
 import numpy as np
 
 from conftest import SOLVER_ATOL
-from hopper_fenicsx.io import read_csv
+from hopper_fenicsx.outputs.io import read_csv
 
 
 def test_two_ranks_match_serial(tmp_path, run_cli):

@@ -4,7 +4,7 @@ import io
 
 import pytest
 
-from hopper_fenicsx.progress import Progress
+from hopper_fenicsx.outputs.progress import Progress
 
 
 class Clock:
@@ -71,7 +71,7 @@ def test_under_mpirun_the_live_line_follows_mpiruns_own_stdout(monkeypatch, envi
                                                                 parent_stdout, live):
     """Every rank's stdout is a pseudo-terminal under mpirun; a redirected mpirun gets the
     log form, not carriage returns in its file."""
-    from hopper_fenicsx import progress
+    from hopper_fenicsx.outputs import progress
     for name in ("OMPI_COMM_WORLD_SIZE", "PMI_SIZE"):
         monkeypatch.delenv(name, raising=False)
     for name, value in environment.items():

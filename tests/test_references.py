@@ -4,7 +4,7 @@ import math
 import numpy as np
 import pytest
 
-from hopper_fenicsx import references as ref
+from hopper_fenicsx.silo import references as ref
 
 RHO, G, R, MU_W, PHI, BETA = 1600.0, 9.81, 0.5, 0.4, 30.0, 30.0
 
@@ -98,7 +98,7 @@ def test_hopper_apex_height_for_known_geometries():
     # itself is 0.4 / tan 30 = 0.6928 high, the apex 0.1732 below the outlet.
     assert ref.hopper_apex_height(1.0, 0.2, 30.0) == pytest.approx(0.8660254, abs=1e-6)
     assert ref.hopper_apex_height(2.0, 0.5, 45.0) == pytest.approx(1.0, abs=1e-12)
-    from hopper_fenicsx.geometry import BinHopper
+    from hopper_fenicsx.mesh.geometry import BinHopper
     geom = BinHopper()
     apex_below_outlet = ref.hopper_apex_height(geom.bin_width, geom.outlet_width,
                                                geom.half_angle) - geom.hopper_height
@@ -157,7 +157,8 @@ def _synthetic_wall_rows(scene, times):
 
 
 def test_wall_profile_averages_the_two_sides_at_equal_height():
-    from hopper_fenicsx.figures import select_times, wall_profile
+    from hopper_fenicsx.outputs.figures import select_times
+    from hopper_fenicsx.silo.wall_measures import wall_profile
     rows = [dict(time=1.0, wall="bin_wall", x=-0.5, y=1.0000000001, p_n=100.0),
             dict(time=1.0, wall="bin_wall", x=0.5, y=1.0, p_n=300.0),
             dict(time=1.0, wall="bin_wall", x=0.5, y=2.0, p_n=50.0)]
@@ -170,8 +171,8 @@ def test_wall_profile_averages_the_two_sides_at_equal_height():
 
 
 def test_plot_discharge_figures_writes_three_pngs(tmp_path):
-    from hopper_fenicsx.figures import plot_discharge_figures
-    from hopper_fenicsx.scene import load_scene
+    from hopper_fenicsx.outputs.figures import plot_discharge_figures
+    from hopper_fenicsx.scene.spec import load_scene
     scene = load_scene("fill")
     times = [0.2, 0.4, 0.6, 0.8, 1.0, 1.2, 1.4, 1.6, 1.8, 2.0]  # more than 8: subsampled
     history = [dict(time=t, converged=1, discharge_rate=100 * t, inflow_rate=50.0) for t in times]

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from conftest import ROOT, SOLVER_ATOL
-from hopper_fenicsx.io import read_csv
+from hopper_fenicsx.outputs.io import read_csv
 
 SHORT = ["--set=time.t_end=0.08", "--set=output.times=[0.02]", "--set=output.checkpoint_every=4",
          "-q"]
@@ -167,7 +167,7 @@ def test_a_serial_checkpoint_resumes_on_two_ranks(tmp_path, reference, run_cli):
 
 def test_ctrl_c_on_two_ranks_ends_in_one_line_and_resumes(tmp_path, reference):
     """`run.py -n 2`: mpirun given Ctrl-C itself would exit with 1 whatever the ranks do,
-    so the launcher turns it into SIGUSR2, which mpirun forwards (hopper_fenicsx.launcher):
+    so the launcher turns it into SIGUSR2, which mpirun forwards (hopper_fenicsx.cli.launcher):
     exit 130, one line, and the run continues on two ranks to the serial result."""
     out = tmp_path / "run"
     env = {**environment(), "OMPI_ALLOW_RUN_AS_ROOT": "1", "OMPI_ALLOW_RUN_AS_ROOT_CONFIRM": "1"}

@@ -21,8 +21,8 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx import load_scene, run_scene
-from hopper_fenicsx.io import read_csv
-from hopper_fenicsx.references import janssen_pressure
+from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.silo.references import janssen_pressure
 
 SCENES = Path(__file__).resolve().parent / "scenes"
 QUIET = ["output.xdmf=false", "output.figures=false"]

@@ -13,8 +13,8 @@ import pytest
 from mpi4py import MPI
 
 from hopper_fenicsx import SceneError, load_scene
-from hopper_fenicsx.io import MARKER
-from hopper_fenicsx.runner import main
+from hopper_fenicsx.outputs.io import MARKER
+from hopper_fenicsx.cli.main import main
 
 pytestmark = pytest.mark.parallel
 COMM = MPI.COMM_WORLD
@@ -217,7 +217,7 @@ def test_petsc_options_petsc_refuses_exit_2(tmp_path, capsys, options, shown):
 
 @pytest.mark.parametrize("damage", ["truncated", "garbled", "empty", "folder"])
 def test_unreadable_mesh_files_exit_2(tmp_path, capsys, damage):
-    from hopper_fenicsx.scene import MESH_DIR
+    from hopper_fenicsx.scene.spec import MESH_DIR
     mesh = tmp_path / "mesh.msh"
     text = (MESH_DIR / "bin_hopper_full.msh").read_bytes()
 
@@ -248,8 +248,8 @@ def test_solvers_in_one_process_do_not_share_options():
     """A Krylov solver's options are gone from PETSc's database once it is destroyed, and a
     direct solver made next in the same process solves with LU alone."""
     from petsc4py import PETSc
-    from hopper_fenicsx.problem import Problem
-    from hopper_fenicsx.solver import StepSolver
+    from hopper_fenicsx.model.problem import Problem
+    from hopper_fenicsx.numerics.solver import StepSolver
     before = set(PETSc.Options().getAll())
     scene = load_scene("fill", ["solver.jacobian=frozen", "solver.linear=krylov",
                                 "solver.petsc='-ksp_gmres_restart 7'"])

@@ -4,8 +4,8 @@ import textwrap
 import pytest
 
 from hopper_fenicsx import SceneError, load_scene
-from hopper_fenicsx.runner import main
-from hopper_fenicsx.scene import Friction, dump_toml, scene_from_dict
+from hopper_fenicsx.cli.main import main
+from hopper_fenicsx.scene.spec import Friction, dump_toml, scene_from_dict
 
 BAD_OVERRIDES = [
     ("material.Ee=1", "material.Ee"),

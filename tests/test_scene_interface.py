@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx import load_scene, run_scene, scene_from_dict
-from hopper_fenicsx.io import REACTION_COLUMNS, read_csv
-from hopper_fenicsx.runner import main
+from hopper_fenicsx.outputs.io import REACTION_COLUMNS, read_csv
+from hopper_fenicsx.cli.main import main
 
 RHO, G = 1600.0, 9.81
 
@@ -226,7 +226,7 @@ def test_initial_velocity_round_trips():
 
 @pytest.mark.parallel
 def test_initial_velocity_is_applied(comm):
-    from hopper_fenicsx.problem import Problem
+    from hopper_fenicsx.model.problem import Problem
     scene = load_scene("fill", ["loading.quasi_static=false", 'initial.velocity=["0.1*y", 0]',
                                 "material.c=1000", "material.tension_cutoff=500"])
     problem = Problem(scene, comm)

@@ -8,9 +8,9 @@ from petsc4py import PETSc
 
 from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
-from hopper_fenicsx.io import read_csv
-from hopper_fenicsx.scene import SolverSpec, TimeSpec
-from hopper_fenicsx.solver import StepSolver, TimeStepper
+from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.scene.spec import SolverSpec, TimeSpec
+from hopper_fenicsx.numerics.solver import StepSolver, TimeStepper
 
 COARSE = ["geometry.mesh_size=0.1", "output.times=[]", "output.xdmf=false",
           "output.figures=false"]

@@ -2,8 +2,8 @@
 import pytest
 
 from hopper_fenicsx import load_scene
-from hopper_fenicsx.problem import Problem
-from hopper_fenicsx.scene import Slip
+from hopper_fenicsx.model.problem import Problem
+from hopper_fenicsx.scene.spec import Slip
 
 pytestmark = pytest.mark.parallel
 

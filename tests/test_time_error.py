@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx import load_scene, run_scene
-from hopper_fenicsx.time_error import WindowMeans
-from hopper_fenicsx.wall_measures import compare_profiles
+from hopper_fenicsx.outputs.time_error import WindowMeans
+from hopper_fenicsx.silo.wall_measures import compare_profiles
 
 pytestmark = pytest.mark.parallel
 

@@ -148,7 +148,7 @@ def test_quick_study_writes_its_outputs(quick):
         assert (directory / name).stat().st_size > 0, name
     report = (directory / "report.md").read_text()
     assert "## The default's own error" in report and "## Observed orders" in report
-    from hopper_fenicsx.io import read_csv
+    from hopper_fenicsx.outputs.io import read_csv
     table = read_csv(directory / "study.csv")
     assert len(table) == len(rows) and {"segment_normal", "profile", "wall_s"} <= set(table[0])
 

@@ -32,7 +32,7 @@ from pathlib import Path
 import numpy as np
 from mpi4py import MPI
 
-from . import folder_in_use
+from hopper_fenicsx.studies import folder_in_use
 
 HALF_ANGLES = (10.0, 20.0, 30.0, 45.0, 60.0)
 MU_WS = (0.1, 0.25, 0.4, 0.6)
@@ -60,8 +60,8 @@ class Point:
 
 def run_point(point: Point, directory: Path, t_end: float = T_END, comm=MPI.COMM_WORLD):
     """Run one point into directory/runs/NAME and fill in its pattern."""
-    from ..errors import SceneError, SolverError
-    from .. import load_scene, run_scene
+    from hopper_fenicsx.errors import SceneError, SolverError
+    from hopper_fenicsx import load_scene, run_scene
     scene = load_scene("discharge", [
         f"geometry.model={point.model}", f"geometry.half_angle={point.half_angle:g}",
         f"boundaries.hopper_wall.mu_w={point.mu_w:g}", f"time.t_end={t_end:g}",
@@ -130,7 +130,7 @@ def write_outputs(points: list[Point], directory: Path) -> None:
 
 
 def report(points: list[Point]) -> str:
-    from ..references import jenike_conical_bound
+    from hopper_fenicsx.silo.references import jenike_conical_bound
     lines = ["# Flow pattern against half-angle and wall friction", "",
              "| hopper | half-angle (deg) | mu_w | pattern | at rest (% of hopper) | "
              "wall sliding (%) | outlet speed (m/s) |", "|---|---|---|---|---|---|---|"]
@@ -158,7 +158,7 @@ def plot(points: list[Point], path: Path) -> None:
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    from ..references import jenike_conical_bound
+    from hopper_fenicsx.silo.references import jenike_conical_bound
     models = list(dict.fromkeys(p.model for p in points))
     fig, axes = plt.subplots(1, len(models), figsize=(5.6 * len(models), 4.8), squeeze=False)
     for ax, model in zip(axes[0], models):

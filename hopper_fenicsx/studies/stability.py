@@ -53,9 +53,9 @@ from pathlib import Path
 
 import numpy as np
 
-from . import folder_in_use
+from hopper_fenicsx.studies import folder_in_use
 # The share of a wall next to each end left out of the pressure bound.
-from ..wall_measures import CORNER
+from hopper_fenicsx.silo.wall_measures import CORNER
 
 ROOT = Path(__file__).resolve().parents[2]
 TIME_LIMIT = 600.0  # s per case
@@ -212,7 +212,7 @@ def run_case(case: Case, directory: Path, time_limit: float = TIME_LIMIT, ranks:
 
 def _read_outputs(result: Result, out: Path) -> None:
     """Finite numbers, then the physical checks (see the module docstring)."""
-    from ..io import read_csv
+    from hopper_fenicsx.outputs.io import read_csv
     summary = json.loads((out / "summary.json").read_text())
     walls = read_csv(out / "wall_pressure.csv")
     history = [h for h in read_csv(out / "history.csv") if h["converged"] == 1]
@@ -282,7 +282,7 @@ def run_atlas(cases, directory: Path, jobs: int = 1, log=print,
     """Every case (on the base scene changed by `base`, --set-style), then (`kept`) the
     same case with --no-prune right after it in the same job, for the time the pruning
     saves."""
-    from .. import io  # noqa: F401  here, in the main thread: gmsh's import sets a signal
+    from hopper_fenicsx.outputs import io  # noqa: F401  here, in the main thread: gmsh's import sets a signal
     cases = with_base(cases, base)
     directory = Path(directory)
     (directory / "runs").mkdir(parents=True, exist_ok=True)
@@ -406,8 +406,8 @@ def main(argv: list[str]) -> int:
             return 2
         cases = [c for c in CASES if c.name in wanted]
     if args.overrides:
-        from ..errors import SceneError
-        from ..scene import load_scene
+        from hopper_fenicsx.errors import SceneError
+        from hopper_fenicsx.scene.spec import load_scene
         try:  # a bad base: one line and exit 2 before any case runs
             for scene in sorted({c.scene for c in cases}):
                 load_scene(scene, list(args.overrides))

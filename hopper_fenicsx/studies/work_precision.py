@@ -45,10 +45,11 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import SceneError, SolverError
-from ..scene import load_scene
-from .. import known_errors, time_error
-from ..wall_measures import CORNER, GRID, compare_profiles, on_grid as _on_grid, wall_profiles
+from hopper_fenicsx.errors import SceneError, SolverError
+from hopper_fenicsx.scene.spec import load_scene
+from hopper_fenicsx.outputs import known_errors
+from hopper_fenicsx.outputs import time_error
+from hopper_fenicsx.silo.wall_measures import CORNER, compare_profiles, on_grid as _on_grid, wall_profiles
 
 FAMILIES = ("h", "P1", "dt", "rtol", "mode")
 
@@ -226,7 +227,7 @@ def discharged_mass(history: list[dict]) -> float:
 
 def janssen_model_error(rows: list[dict], scene) -> float:
     """The filled state (t = 0) against Janssen over 25-75% of the fill's depth (bin wall)."""
-    from ..references import janssen_pressure
+    from hopper_fenicsx.silo.references import janssen_pressure
     geometry, material = scene.geometry, scene.material
     wall = [r for r in rows if r["wall"] == "bin_wall" and abs(r["time"]) < 1e-12]
     if not wall or "bin_wall" not in scene.boundaries:
@@ -265,7 +266,7 @@ def switch_pressure(rows: list[dict], scene) -> float:
     the largest discharge pressure just below the transition, without the corner's share
     of the wall), NaN where the report does not apply: how far the peak the report compares
     with EN 1991-4 depends on the mesh."""
-    from .. import design
+    from hopper_fenicsx.silo import design
     if not design.applies(scene):
         return math.nan
     return design.DesignCheck(scene, rows).switch()[0]
@@ -273,8 +274,8 @@ def switch_pressure(rows: list[dict], scene) -> float:
 
 def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
     from mpi4py import MPI
-    from ..runner import run_scene
-    from ..io import read_csv
+    from hopper_fenicsx.run.runner import run_scene
+    from hopper_fenicsx.outputs.io import read_csv
     window = [f"time.t_end={spec.t_end}",
               "output.times=[" + ", ".join(f"{t:.12g}" for t in spec.sample_times()) + "]",
               "output.xdmf=false", "output.figures=false", "output.checkpoint_every=0"]
@@ -403,7 +404,8 @@ def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[di
     rows = table(runs, outcomes, base_key(spec, base), richardson)
     elapsed = time.perf_counter() - started
     if comm.rank == 0:
-        from .. import figures, io
+        from hopper_fenicsx.outputs import figures
+        from hopper_fenicsx.outputs import io
         io.write_csv(directory / "study.csv", list(rows[0]), rows)
         figures.plot_work_precision(directory / "work_precision.png", rows)
         figures.plot_convergence(directory / "convergence.png", rows, fits(rows))
@@ -672,7 +674,7 @@ def _switch_section(done: list[dict]) -> list[str]:
                  default=None)
     if finest is None:
         return lines
-    from ..design import SWITCH_BAND
+    from hopper_fenicsx.silo.design import SWITCH_BAND
     lines += ["", "## The switch pressure against the mesh", "",
               "The design report's switch pressure (`report.md`: the largest discharge "
               f"pressure within {100 * SWITCH_BAND:g}% of the hopper's height below the "

@@ -20,10 +20,12 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat, forms, pruning
-from .boundaries import make_boundary
-from .errors import SceneError
-from .geometry import check_msh, physical_names, write_msh, write_polygon_msh
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.model import forms
+from hopper_fenicsx.model import pruning
+from hopper_fenicsx.model.boundaries import make_boundary
+from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.mesh.geometry import check_msh, physical_names, write_msh, write_polygon_msh
 
 
 def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
@@ -199,7 +201,7 @@ class Problem:
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
         if self.plan.keeps("stress_transport"):
-            from .convection import StressConvection
+            from hopper_fenicsx.model.convection import StressConvection
             self.convection = StressConvection(self.mesh, Q, self.v_n, self.ctx.dt,
                                                forms.quadrature_degree(degree),
                                                radius=self.ctx.radius)

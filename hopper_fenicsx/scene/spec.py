@@ -16,12 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
-from .expressions import constant_or_parse
-from .geometry import DEFAULT_MESHES, MAX_CELLS, BinHopper, estimated_cells
-from .material import MohrCoulomb
+from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.scene.expressions import constant_or_parse
+from hopper_fenicsx.scene.geometry import DEFAULT_MESHES, MAX_CELLS, BinHopper, estimated_cells
+from hopper_fenicsx.materials.mohr_coulomb import MohrCoulomb
 
-PACKAGE_DIR = Path(__file__).resolve().parent
+PACKAGE_DIR = Path(__file__).resolve().parents[1]
 SCENE_DIR = PACKAGE_DIR / "scenes"
 MESH_DIR = PACKAGE_DIR.parent / "meshes"
 

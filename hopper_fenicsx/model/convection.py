@@ -73,7 +73,7 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat
+from hopper_fenicsx.platform import compat
 
 
 class StressConvection:

@@ -4,8 +4,9 @@ history, its outputs, its solver pieces), and every omission off `pruning.plan` 
 scene's field that decides it."""
 from __future__ import annotations
 
-from . import io, solver
-from .problem import Problem
+from hopper_fenicsx.outputs import io
+from hopper_fenicsx.numerics import solver
+from hopper_fenicsx.model.problem import Problem
 
 
 def _where(function, problem) -> str:

@@ -14,11 +14,11 @@ from pathlib import Path
 
 import dolfinx.fem
 import numpy as np
-import ufl
 
-from . import compat, forms
-from .errors import SceneError
-from .references import janssen_pressure
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.model import forms
+from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.silo.references import janssen_pressure
 
 WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip",
                 "p_n_facet", "tau_facet"]
@@ -109,7 +109,7 @@ class StagedDirectory:
         comm.Barrier()
 
     def _resume(self) -> None:
-        from .checkpoint import FILE
+        from hopper_fenicsx.outputs.checkpoint import FILE
         if _ours(self.path) and (self.path / FILE).is_file():
             return
         if _ours(self.target) and (self.target / FILE).is_file():

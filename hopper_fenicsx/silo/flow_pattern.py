@@ -28,9 +28,9 @@ import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat
+from hopper_fenicsx.platform import compat
 # The share of the hopper wall's length next to each end that the sliding test leaves out.
-from .wall_measures import CORNER
+from hopper_fenicsx.silo.wall_measures import CORNER
 
 #: |v| below this share of the outlet's mean speed is at rest.
 STAGNANT_SHARE = 0.01

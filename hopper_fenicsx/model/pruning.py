@@ -14,8 +14,8 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from . import scene as scene_mod
-from .expressions import constant_or_parse
+from hopper_fenicsx.scene import spec as scene_mod
+from hopper_fenicsx.scene.expressions import constant_or_parse
 
 # An elastic material kept in (prune=False) runs as Mohr-Coulomb with this cohesion: a yield
 # surface no stress of a silo reaches (the return map then is the identity, exactly).

@@ -15,7 +15,7 @@ import json
 import math
 from pathlib import Path
 
-KNOWN = Path(__file__).parent / "data" / "known_errors"
+KNOWN = Path(__file__).resolve().parents[1] / "data" / "known_errors"
 # What may differ between a run and the studied scene: the study's knobs, the run's length
 # and its output, the text, and the solver's path to the same answer (the line search:
 # bt and cp agree to 2e-9 of the largest wall pressure, below the study's noise floor; the

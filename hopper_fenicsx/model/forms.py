@@ -23,7 +23,7 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
-from . import compat
+from hopper_fenicsx.platform import compat
 
 
 def quadrature_degree(velocity_degree: int) -> int:
@@ -180,7 +180,7 @@ def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convecti
     rotating by the last step's spin would load a body that is at rest; it does none of this
     work (pruning.py), or with prune=False does it and weighs it by `weight` = 0.
     """
-    from .material import jaumann_update
+    from hopper_fenicsx.materials.mohr_coulomb import jaumann_update
     transported = convection.apply(history) if convection.active else history
     transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
     if weight == 1.0:
@@ -289,7 +289,7 @@ class MohrCoulombMaterial(_StressHistory):
 
     def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None,
                  apex_floor: bool = True, transport_weight: float = 1.0):
-        from . import material as point_maths
+        from hopper_fenicsx.materials import mohr_coulomb as point_maths
         super().__init__(ctx, convection, transport_weight)
         self.spec, self.tangent_kind = spec, tangent
         self.floor = self.TANGENT_FLOOR if apex_floor else 0.0
@@ -367,7 +367,7 @@ def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection
     mass, see MohrCoulombMaterial.TANGENT_FLOOR). An elastic material whose `plan` keeps the
     plasticity (prune=False) runs as Mohr-Coulomb with a cohesion no stress reaches."""
     if spec.model == "elastic" and plan is not None and plan.keeps("plasticity"):
-        from .pruning import UNREACHABLE_COHESION
+        from hopper_fenicsx.model.pruning import UNREACHABLE_COHESION
         spec = dataclasses.replace(spec, model="mohr_coulomb", c=UNREACHABLE_COHESION)
     if spec.model == "elastic":
         return ElasticMaterial(spec, ctx, convection, transport_weight)

@@ -6,12 +6,8 @@
 """
 from __future__ import annotations
 
-import argparse
 import dataclasses
-import os
-import shlex
 import shutil
-import signal
 import sys
 import time
 from dataclasses import dataclass
@@ -19,14 +15,18 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from . import blas, compat, design, io
-from .errors import SceneError, SolverError
-from .launcher import FORWARDED, LAUNCHED
-from .problem import Problem, check_mesh_names, prepare_mesh_file
-from .scene import Scene, builtin_scenes, load_scene
-from .progress import Progress
-from . import checkpoint, known_errors, time_error
-from .solver import Interrupted, check_petsc_options, line_search_for, simulate
+from hopper_fenicsx.platform import blas
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.silo import design
+from hopper_fenicsx.outputs import io, report
+from hopper_fenicsx.errors import SceneError, SolverError
+from hopper_fenicsx.model.problem import Problem, check_mesh_names, prepare_mesh_file
+from hopper_fenicsx.scene.spec import Scene, load_scene
+from hopper_fenicsx.outputs.progress import Progress
+from hopper_fenicsx.outputs import checkpoint
+from hopper_fenicsx.outputs import known_errors
+from hopper_fenicsx.outputs import time_error
+from hopper_fenicsx.numerics.solver import Interrupted, check_petsc_options, line_search_for, simulate
 
 
 @dataclass
@@ -46,38 +46,6 @@ def _rank0_print(comm):
         if comm.rank == 0:
             print(*args, **kwargs, flush=True)
     return log
-
-
-class StopOnSignals:
-    """SIGINT and SIGTERM ask the run to stop after the step in progress; calling the
-    object (collective) tells every rank the same: the signal's number, or 0. SIGUSR2 is
-    the launcher's Ctrl-C (`run.py -n N`, hopper_fenicsx.launcher: mpirun forwards it, not
-    SIGINT) and counts as SIGINT.
-
-    gmsh takes Python's SIGINT handler over when it is imported (4.8) or initialised
-    (4.13) and puts back another one afterwards, so the handlers are armed again once the
-    meshes are read, just before a time loop starts."""
-
-    SIGNALS = (signal.SIGINT, signal.SIGTERM, FORWARDED)
-
-    def __init__(self, comm):
-        self.comm, self.number, self.previous = comm, 0, {}
-
-    def _handler(self, number, frame):
-        self.number = self.number or int(signal.SIGINT if number == FORWARDED else number)
-
-    def arm(self) -> None:
-        for number in self.SIGNALS:
-            previous = signal.signal(number, self._handler)
-            self.previous.setdefault(number, previous)
-
-    def disarm(self) -> None:
-        for number, handler in self.previous.items():
-            signal.signal(number, handler)
-        self.previous = {}
-
-    def __call__(self) -> int:
-        return self.comm.allreduce(self.number, op=MPI.MAX)
 
 
 def _arm(stop_requested) -> None:
@@ -108,12 +76,12 @@ def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
         check_petsc_options(scene.solver)  # every rank: a throwaway solver on COMM_SELF
     except SceneError:
         if mesh_file is not None:  # a mesh made for a run that will not happen
-            _remove_made_mesh(scene, Path(mesh_file), comm)
+            remove_made_mesh(scene, Path(mesh_file), comm)
         raise
     return Path(mesh_file)
 
 
-def _preceding_scene(scene: Scene) -> Scene | None:
+def preceding_scene(scene: Scene) -> Scene | None:
     """The scene whose end state this one starts from (`initial.from_scene`), if any."""
     name = scene.initial.from_scene
     if not name:
@@ -205,7 +173,7 @@ def _time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_request
     twin = scene.replace(time=dataclasses.replace(scene.time, dt=dt, error_estimate=False))
     label = f"{scene.name} (time-error companion, dt = {dt:g} s)"
     try:
-        preceding = _preceding_scene(twin)
+        preceding = preceding_scene(twin)
         if preceding is not None and first is None:
             first = _run_preceding(preceding, label, mesh_file, comm, log, quiet,
                                    stop_requested, prune)
@@ -249,10 +217,10 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
     try:
         return _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested, prune)
     finally:
-        _remove_made_mesh(scene, mesh_file, comm)
+        remove_made_mesh(scene, mesh_file, comm)
 
 
-def _remove_made_mesh(scene: Scene, mesh_file: Path, comm) -> None:
+def remove_made_mesh(scene: Scene, mesh_file: Path, comm) -> None:
     """A mesh made for this run (not a stored or user file) goes with it."""
     if comm.rank == 0 and scene.mesh_path() is None and \
             mesh_file.parent.name.startswith("hopper-mesh-"):
@@ -263,7 +231,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
          prune) -> RunResult:
     log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
     start = time.perf_counter()
-    preceding = None if resume else _preceding_scene(scene)  # a bad one fails up front
+    preceding = None if resume else preceding_scene(scene)  # a bad one fails up front
     if preceding is not None:
         check_petsc_options(preceding.solver)
     staged = io.StagedDirectory(Path(directory), comm, resume=resume)
@@ -402,7 +370,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         reactions = problem.vertical_reactions()
         flow = None
         if not scene.loading.quasi_static and design.applies(scene):
-            from .flow_pattern import flow_pattern
+            from hopper_fenicsx.silo.flow_pattern import flow_pattern
             last = max((r["time"] for r in wall_rows), default=None)
             flow = flow_pattern(problem, [r for r in wall_rows if r["time"] == last])
     momentum_rate = problem.momentum_rate_vertical()
@@ -455,9 +423,9 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         if scene.output.figures:
             io.plot_wall_pressure(out / "figures" / "wall_pressure.png", wall_rows, scene)
             if not scene.loading.quasi_static:
-                from .figures import plot_discharge_figures
+                from hopper_fenicsx.outputs.figures import plot_discharge_figures
                 plot_discharge_figures(out / "figures", wall_rows, record.history, scene)
-        design.write_report(out, scene, wall_rows, figure=scene.output.figures, flow=flow)
+        report.write_report(out, scene, wall_rows, figure=scene.output.figures, flow=flow)
     final = staged.succeed()
     log(f"{scene.name}: {record.steps} steps ({record.retries} retries), "
         f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
@@ -503,93 +471,3 @@ def _fast_fraction(steps: list[dict], below: float = 0.01) -> float:
     if not contractions:
         return 1.0
     return sum(1 for c in contractions if c < below) / len(contractions)
-
-
-def _command_prefix(comm) -> list[str]:
-    """How this run was started, for the line that says how to continue it."""
-    if comm.size == 1:
-        return ["run.py"]
-    if os.environ.get(LAUNCHED) == str(comm.size):
-        return ["run.py", "-n", str(comm.size)]
-    return ["mpirun", "-n", str(comm.size), "run.py"]
-
-
-def _explain(scene: Scene, comm, prune: bool) -> int:
-    """run.py SCENE --explain: the scene's problem built (mesh, spaces, forms), described,
-    not solved; nothing is written."""
-    from .explain import explain
-    mesh_file = validate(scene, comm)
-    preceding = _preceding_scene(scene)
-    try:
-        text = explain(scene, comm, mesh_file, prune, preceding.name if preceding else None)
-    finally:
-        _remove_made_mesh(scene, mesh_file, comm)
-    if comm.rank == 0:
-        print(text, end="", flush=True)
-    return 0
-
-
-def main(argv=None) -> int:
-    given = list(sys.argv[1:] if argv is None else argv)
-    if given[:1] == ["study"]:  # run.py study NAME ...: hopper_fenicsx.studies
-        from .studies import main as study_main
-        return study_main(given[1:])
-    parser = argparse.ArgumentParser(
-        prog="run.py", description="Simulate granular filling/discharge of a bin-hopper.")
-    parser.add_argument("scene", help=f"a scene file or a built-in scene "
-                        f"({', '.join(builtin_scenes())})")
-    parser.add_argument("-o", "--output", help="output folder (default: results/SCENE)")
-    parser.add_argument("--set", dest="overrides", action="append", default=[],
-                        metavar="KEY=VALUE", help="override a scene field, e.g. material.E=5e7")
-    parser.add_argument("--petsc", default=None,
-                        help='extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"')
-    parser.add_argument("-q", "--quiet", action="store_true")
-    parser.add_argument("--resume", action="store_true",
-                        help="continue from the checkpoint in OUTPUT.partial (a killed or "
-                        "interrupted run) or OUTPUT (a finished one, to a later t_end)")
-    parser.add_argument("--allow-script", action="store_true",
-                        help="trust the scene's mesh.script (Python) and run it")
-    parser.add_argument("--explain", action="store_true",
-                        help="print what the run is made of and what it leaves out, and "
-                        "stop (nothing is solved or written)")
-    parser.add_argument("--no-prune", dest="prune", action="store_false",
-                        help="keep every piece of the model, at zero where the scene's "
-                        "coefficient is zero (to measure what pruning saves)")
-    args = parser.parse_args(argv)
-    comm = MPI.COMM_WORLD
-
-    def fail(status, message):
-        if comm.rank == 0:
-            print(f"error: {message}", file=sys.stderr, flush=True)
-        return status
-
-    stop_requested = StopOnSignals(comm)
-    stop_requested.arm()
-    try:
-        overrides = list(args.overrides)
-        scene = load_scene(args.scene, overrides, allow_script=args.allow_script)
-        if args.petsc is not None:
-            petsc = f"{scene.solver.petsc} {args.petsc}".strip()
-            scene = scene.replace(solver=dataclasses.replace(scene.solver, petsc=petsc))
-        if args.explain:
-            return _explain(scene, comm, args.prune)
-        output = Path(args.output or Path("results") / scene.name)
-        run_scene(scene, output, comm, quiet=args.quiet, resume=args.resume,
-                  stop_requested=stop_requested, prune=args.prune)
-    except SceneError as err:
-        return fail(2, str(err))
-    except SolverError as err:
-        return fail(1, str(err))
-    except Interrupted as stop:
-        name = signal.Signals(stop.signal_number).name
-        if stop.directory is None:
-            return fail(128 + stop.signal_number, f"{name}: {stop}; nothing was written")
-        given = list(sys.argv[1:] if argv is None else argv)
-        command = shlex.join([*_command_prefix(comm), *given]
-                             + ([] if args.resume else ["--resume"]))
-        return fail(128 + stop.signal_number,
-                    f"{name}: {stop}; the output so far and a checkpoint are in "
-                    f"{stop.directory}; continue with: {command}")
-    finally:
-        stop_requested.disarm()
-    return 0

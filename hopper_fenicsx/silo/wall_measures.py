@@ -4,11 +4,23 @@ equal segments of a wall, and one profile against another. Pure NumPy, on rank 0
 (io.WallStations, wall_pressure.csv)."""
 from __future__ import annotations
 
+import math
+
 import numpy as np
 
 SEGMENTS = 10
 CORNER = 0.05  # share of a wall's length next to each end reported apart
 GRID = 2001  # points of the common arc-length grid on which runs are compared
+#: y values closer than this (m) are the same height when the two walls are averaged.
+Y_DECIMALS = 6
+
+
+def as_float(value) -> float:
+    """A CSV cell as a float, NaN where it is empty or not a number."""
+    try:
+        return float(value)
+    except (TypeError, ValueError):
+        return math.nan
 
 
 def wall_profiles(rows: list[dict], t: float) -> dict:
@@ -70,3 +82,32 @@ def compare_profiles(profile, reference) -> dict:
         value[f"resultant_{name}"] = (abs(float(fa.sum() - fb.sum()))
                                       / max(abs(float(fb.sum())), 1e-300))
     return value
+
+
+def wall_profile(rows: list[dict], wall: str, time: float,
+                 column: str = "p_n_facet") -> tuple[np.ndarray, np.ndarray, bool]:
+    """(y, pressure) of `wall` at `time`, sorted by y: `column` (p_n if it is absent).
+
+    Where both sides of a full model (x < 0 and x > 0) have a station at the same height
+    (y rounded to Y_DECIMALS), p_n is the mean of the two sides; otherwise the stations are
+    returned as they are.  The flag says whether any height was averaged.
+    """
+    groups: dict[float, dict[str, list[float]]] = {}
+    for r in rows:
+        if r["wall"] != wall or as_float(r["time"]) != time:
+            continue
+        y, x, p = as_float(r["y"]), as_float(r["x"]), as_float(r.get(column, r["p_n"]))
+        side = "left" if x < 0 else "right"
+        groups.setdefault(round(y, Y_DECIMALS), {"left": [], "right": []})[side].append(p)
+    ys, ps, averaged = [], [], False
+    for y in sorted(groups):
+        left, right = groups[y]["left"], groups[y]["right"]
+        if left and right:
+            ys.append(y)
+            ps.append(0.5 * (np.mean(left) + np.mean(right)))
+            averaged = True
+        else:
+            for p in left + right:
+                ys.append(y)
+                ps.append(p)
+    return np.array(ys, dtype=float), np.array(ps, dtype=float), averaged

@@ -10,27 +10,18 @@ values of a P2 wall alternate between vertices and mid-sides by a mode with no r
 """
 from __future__ import annotations
 
-import math
 from pathlib import Path
 
 import numpy as np
 
-from . import references
+from hopper_fenicsx.silo import references
+from hopper_fenicsx.silo.wall_measures import as_float as _float, wall_profile
 
 DPI = 130
 MAX_CURVES = 8
-#: y values closer than this (m) are the same height when the two walls are averaged.
-Y_DECIMALS = 6
 
 
 # --------------------------------------------------------------------------- data helpers
-def _float(value) -> float:
-    try:
-        return float(value)
-    except (TypeError, ValueError):
-        return math.nan
-
-
 def select_times(times, limit: int = MAX_CURVES) -> list[float]:
     """At most `limit` of the sorted `times`, evenly spread, always the first and the last."""
     times = sorted(set(times))
@@ -38,35 +29,6 @@ def select_times(times, limit: int = MAX_CURVES) -> list[float]:
         return times
     picks = np.unique(np.round(np.linspace(0, len(times) - 1, limit)).astype(int))
     return [times[i] for i in picks]
-
-
-def wall_profile(rows: list[dict], wall: str, time: float,
-                 column: str = "p_n_facet") -> tuple[np.ndarray, np.ndarray, bool]:
-    """(y, pressure) of `wall` at `time`, sorted by y: `column` (p_n if it is absent).
-
-    Where both sides of a full model (x < 0 and x > 0) have a station at the same height
-    (y rounded to Y_DECIMALS), p_n is the mean of the two sides; otherwise the stations are
-    returned as they are.  The flag says whether any height was averaged.
-    """
-    groups: dict[float, dict[str, list[float]]] = {}
-    for r in rows:
-        if r["wall"] != wall or _float(r["time"]) != time:
-            continue
-        y, x, p = _float(r["y"]), _float(r["x"]), _float(r.get(column, r["p_n"]))
-        side = "left" if x < 0 else "right"
-        groups.setdefault(round(y, Y_DECIMALS), {"left": [], "right": []})[side].append(p)
-    ys, ps, averaged = [], [], False
-    for y in sorted(groups):
-        left, right = groups[y]["left"], groups[y]["right"]
-        if left and right:
-            ys.append(y)
-            ps.append(0.5 * (np.mean(left) + np.mean(right)))
-            averaged = True
-        else:
-            for p in left + right:
-                ys.append(y)
-                ps.append(p)
-    return np.array(ys, dtype=float), np.array(ps, dtype=float), averaged
 
 
 def _has_geometry(scene) -> bool:

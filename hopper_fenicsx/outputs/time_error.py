@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from .wall_measures import compare_profiles, wall_profiles
+from hopper_fenicsx.silo.wall_measures import compare_profiles, wall_profiles
 
 WINDOW = 0.04  # s, the work-precision study's window (about one period of the ringing)
 MEASURES = ("segment_normal", "segment_shear", "profile")

@@ -27,9 +27,10 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
-from . import pruning, scene as scene_mod
-from .expressions import constant_or_parse
-from .forms import FormContext
+from hopper_fenicsx.model import pruning
+from hopper_fenicsx.scene import spec as scene_mod
+from hopper_fenicsx.scene.expressions import constant_or_parse
+from hopper_fenicsx.model.forms import FormContext
 
 
 def _facets(ctx: FormContext, name: str) -> np.ndarray:

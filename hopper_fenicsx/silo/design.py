@@ -21,13 +21,11 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from pathlib import Path
 
 import numpy as np
 
-from . import references
-from .figures import wall_profile
-from .wall_measures import CORNER
+from hopper_fenicsx.silo import references
+from hopper_fenicsx.silo.wall_measures import CORNER, wall_profile
 
 BIN_ZONES = ("upper third", "middle third", "lower third")
 HOPPER_ZONES = ("upper half", "lower half")
@@ -311,19 +309,3 @@ def applies(scene) -> bool:
     return (not (mesh.file or mesh.script or mesh.polygon)
             and {"bin_wall", "hopper_wall"} <= set(scene.boundaries)
             and scene.material.phi > 0)
-
-
-def write_report(directory: Path, scene, wall_rows: list[dict], figure: bool = True,
-                 flow: dict | None = None) -> list:
-    """report.md (and figures/design.png) into `directory`; the paths written, none where
-    the report does not apply. `flow`: the run's flow pattern (flow_pattern.py), if read."""
-    if not applies(scene) or not wall_rows:
-        return []
-    check = DesignCheck(scene, wall_rows)
-    path = Path(directory) / "report.md"
-    path.write_text(check.markdown() + flow_section(flow))
-    written = [path]
-    if figure:
-        from .figures import plot_design
-        written.append(plot_design(Path(directory) / "figures" / "design.png", check))
-    return written

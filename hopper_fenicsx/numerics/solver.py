@@ -20,8 +20,8 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
-from . import compat
-from .errors import SceneError, SolverError
+from hopper_fenicsx.platform import compat
+from hopper_fenicsx.errors import SceneError, SolverError
 
 OPTIONS_PREFIX = "hopper_"
 
@@ -68,7 +68,7 @@ def describe(problem) -> list[str]:
              f"steps while each iteration takes the residual below {spec.refresh_ratio:g} of "
              "the one before, reassembled otherwise; an attempt failed on a kept one is "
              "redone by Newton"}
-    from .blas import in_use
+    from hopper_fenicsx.platform.blas import in_use
     linear_algebra = in_use()
     threads = linear_algebra["threads"]
     lines = [f"SNES newtonls, {modes[spec.jacobian]}",

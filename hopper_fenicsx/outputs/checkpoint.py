@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
+from hopper_fenicsx.errors import SceneError
 
 FILE = "checkpoint.h5"
 VERSION = 1

@@ -1,0 +1,1 @@
+"""run.py's command line, the mpirun launcher and --explain."""

@@ -1,0 +1,1 @@
+"""Meshes: gmsh geometries and the mesh files a scene names."""

@@ -1,0 +1,1 @@
+"""Nonlinear and linear solvers and the time loop."""

@@ -1,0 +1,1 @@
+"""run_scene: one scene from its mesh to its outputs."""
