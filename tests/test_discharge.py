@@ -1,7 +1,7 @@
 """Discharge: the behaviour the paper reports (Figs. 3-4), mass balance, the solver's
 bookkeeping, and a run made to fail.
 
-The default scene runs 2 s and takes minutes (README); these tests run it with dt = 0.004 s
+The default scene runs 2 s and takes minutes (docs/performance.md); these tests run it with dt = 0.004 s
 over 0.3 s, which the measured default run shows is long enough for the rate to settle (it
 does within 0.05 s of the gate opening)."""
 import json

@@ -20,7 +20,7 @@ KNOWN = Path(__file__).resolve().parents[1] / "data" / "known_errors"
 # and its output, the text, and the solver's path to the same answer (the line search:
 # bt and cp agree to 2e-9 of the largest wall pressure, below the study's noise floor; the
 # tolerances and when the Jacobian is refreshed, whose differences stay below 1e-3 of the
-# largest after 2 s, README "Performance").
+# largest after 2 s, docs/performance.md).
 IGNORED = {"name": None, "description": None, "output": None,
            "geometry": ("mesh_size",),
            "solver": ("degree", "rtol", "atol", "jacobian", "refresh_ratio", "linear",

@@ -292,7 +292,7 @@ class SolverSpec:
     # kept across iterations and steps while each iteration on it contracts the residual
     # refresh_ratio-fold, reassembled at the iterate otherwise (modified Newton); an attempt
     # that fails on a kept matrix is made again by Newton, so it completes what Newton does
-    # (README "Performance"). "newton": every iteration, the exact derivative of the
+    # (docs/performance.md). "newton": every iteration, the exact derivative of the
     # residual. "frozen": once per step, at the step's first iterate (the paper's
     # quasi-Newton, eq. 28).
     jacobian: str = "refresh"
