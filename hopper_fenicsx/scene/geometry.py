@@ -48,6 +48,22 @@ class BinHopper:
                         "axisymmetric" (the half as the meridian section of a round
                         silo, the symmetry line its axis).
     """
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "bin_width": ("> 0", "width B of the bin (the diameter of a round one), m"),
+        "fill_height": ("> 0", "height of the fill in the bin above the bin-hopper "
+                        "transition, m"),
+        "half_angle": ("(0, 90)", "hopper half-angle from the vertical, degrees"),
+        "outlet_width": ("> 0, below bin_width", "width of the outlet (the full width, also "
+                         "for the half model), m"),
+        "mesh_size": ("> 0, at most min(bin_width, fill_height) / 2 and about 2e6 cells",
+                      "target element size away from the outlet and the transition, m"),
+        "outlet_refinement": ("(0, 1] (1: a uniform mesh)", "element size at the outlet and "
+                              "the transition, as a fraction of mesh_size"),
+        "model": ('"full" | "half" | "axisymmetric"', "the whole plane section, its right "
+                  "half with a symmetry line, or that half as a round silo's meridian section"),
+    }
 
     bin_width: float = 1.0
     fill_height: float = 2.0

@@ -102,6 +102,23 @@ class MeshSpec:
     """Where the mesh comes from: a .msh `file`, a `polygon` (data: its vertices, a name
     for each edge, a cell size), a `script` (Python: only with load_scene's allow_script),
     or none of them: the [geometry] bin-hopper."""
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "file": ("a path (relative to the scene file); one of file, polygon, script",
+                 "a 2-D gmsh .msh file with named boundaries"),
+        "polygon": ("at least 3 vertices [x, y], numbers or constant expressions, forming a "
+                    "simple polygon that encloses an area",
+                    "the body as data: its vertices in order, meshed by gmsh"),
+        "edges": ("one name per polygon edge, each 1-64 letters, digits, '-', '_'",
+                  "edges[i] names the boundary from vertex i to vertex i + 1"),
+        "size": ("> 0 with a polygon (at most 2e6 cells), else 0",
+                 "the polygon's cell size, m"),
+        "script": ("a Python file; run only with run.py --allow-script; one of file, polygon, "
+                   "script", "a Python file whose build_model() makes a named 2-D gmsh model"),
+        "parameters": ("names are Python identifiers, values numbers or strings; only with "
+                       "script", "keyword arguments of the script's build_model()"),
+    }
     file: str = ""
     # The body as data: vertices [x, y] in order (numbers, or constant expressions such as
     # "0.2 * cos(35 * pi / 180)"), `edges[i]` naming the edge from vertex i to vertex i + 1
@@ -160,6 +177,21 @@ NO_TENSION_CUTOFF = -1.0
 
 @dataclass(frozen=True)
 class MaterialSpec:
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "model": ('"elastic" | "mohr_coulomb"', "the material law"),
+        "rho": ("> 0", "density, kg/m3"),
+        "E": ("> 0", "Young's modulus, Pa"),
+        "nu": ("(-1, 0.5)", "Poisson's ratio"),
+        "phi": ("[0, 90)", "friction angle, degrees"),
+        "psi": ("[0, phi]", "dilatancy angle, degrees (psi < phi: non-associated flow)"),
+        "c": (">= 0", "cohesion, Pa"),
+        "viscosity": (">= 0", "viscosity mu of the Newtonian viscous stress 2 mu dev(d), Pa s "
+                              "(0: none)"),
+        "tension_cutoff": ("-1 (none), or 0 to c cot(phi); mohr_coulomb only",
+                           "the largest admissible principal stress, Pa"),
+    }
     model: str = "elastic"  # "elastic" | "mohr_coulomb"
     rho: float = 1600.0  # kg/m3
     E: float = 5.0e7  # Pa
@@ -207,6 +239,16 @@ class MaterialSpec:
 
 @dataclass(frozen=True)
 class LoadingSpec:
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "gravity": (">= 0", "gravitational acceleration acting in -y, m/s2"),
+        "ramp_time": (">= 0 (0: at once)", "gravity grows linearly from 0 to full over this "
+                                           "time, s"),
+        "quasi_static": ("true | false", "true: no inertia, a small-displacement fill; false: "
+                         "inertia, momentum convection and stress transport through a fixed "
+                         "region"),
+    }
     gravity: float = 9.81  # m/s2, acting in -y
     ramp_time: float = 1.0  # gravity grows linearly from 0 to full over this time
     # Quasi-static: no inertia and a Lagrangian (small-displacement) view of the fill.
@@ -230,6 +272,15 @@ INITIAL_VELOCITY_VARIABLES = ("x", "y")
 @dataclass(frozen=True)
 class InitialSpec:
     """Where a run starts: at rest and stress-free, or from the end of another scene."""
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "from_scene": ('a built-in scene or a scene file (relative to this one); "": none',
+                       "a scene run first on the same mesh and material, whose end state is "
+                       "this run's start"),
+        "velocity": ("[] (at rest) or [vx, vy], numbers or expressions in x, y; only with "
+                     "loading.quasi_static = false", "the velocity at t = 0, m/s"),
+    }
     # A built-in scene or a scene file (relative to this one), run first on the same mesh;
     # its committed stress, wall histories and plastic strain become this run's t = 0.
     from_scene: str = ""
@@ -250,6 +301,18 @@ class InitialSpec:
 
 @dataclass(frozen=True)
 class TimeSpec:
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "dt": ("> 0", "the step size, s; also the largest the step control returns to"),
+        "t_end": ("> 0", "the end time, s"),
+        "dt_min": ("[0, dt] (0: dt / 64)", "the floor of the retry halvings, s"),
+        "grow_after": (">= 1", "good steps at a reduced dt before it doubles back"),
+        "max_cfl": (">= 0 (0: no cap)", "cap on the stress convection's Courant number "
+                                        "(dynamic scenes)"),
+        "error_estimate": ("true | false", "also run a companion at 2 dt and state this "
+                           "run's time error in summary.json"),
+    }
     dt: float = 0.1  # the step size; also the largest one the step control returns to
     t_end: float = 1.0
     dt_min: float = 0.0  # floor of the retry halvings (0: dt / 64)
@@ -287,6 +350,37 @@ LINEAR_SOLVERS = ("direct", "krylov", "amg")
 
 @dataclass(frozen=True)
 class SolverSpec:
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "degree": ("1 | 2", "the velocity's Lagrange degree"),
+        "jacobian": ('"refresh" | "newton" | "frozen"', "when the Jacobian is assembled: "
+                     "kept while iterations contract (refresh), every iteration (newton), "
+                     "once a step (frozen, the paper's quasi-Newton)"),
+        "linear": ('"direct" | "krylov" | "amg"', "how an iteration solves: LU, GMRES on the "
+                   "exact action preconditioned by the LU, or GMRES with algebraic "
+                   "multigrid"),
+        "tangent": ('"consistent" | "elastic"', "the stress block of the Jacobian"),
+        "line_search": ('"auto" | "basic" | "bt" | "l2" | "cp"', "PETSc SNES line search; "
+                        "auto: bt, and cp on dynamic steps with the dynamic step viscosity"),
+        "refresh_ratio": ("(0, 1)", "a kept Jacobian is kept while each iteration contracts "
+                          "the residual by this factor"),
+        "max_iterations": ("> 0", "nonlinear iterations a step may take"),
+        "stall_iterations": (">= 0 (0: off)", "a step fails when its residual has not come "
+                             "10% below its smallest in this many iterations"),
+        "creep_iterations": (">= 0 (0: off)", "a dynamic step fails when its smallest "
+                             "residual has not halved in this many iterations"),
+        "rtol": ("> 0", "residual tolerance relative to the step's first residual"),
+        "atol": ("> 0", "residual tolerance relative to the fill's weight"),
+        "divergence_factor": ("> 1", "a residual this many times the first one diverges"),
+        "penalty": ("> 0", "wall penalty stiffness, as penalty * E / h"),
+        "step_viscosity": ("[0, 1] (0: none)", "quasi-static Mohr-Coulomb scenes: a dashpot "
+                           "of viscosity step_viscosity * E * dt on the step's change of "
+                           "velocity"),
+        "dynamic_step_viscosity": ("[0, 1] (0: never)", "dynamic Mohr-Coulomb scenes: the "
+                                   "viscosity topped up to this * E * dt where it is below"),
+        "petsc": ("PETSc options", 'extra PETSc options, e.g. "-snes_monitor"'),
+    }
     degree: int = 2  # velocity: Lagrange P1 or P2
     # When the Jacobian matrix is assembled (and LU-factored). "refresh" (the default):
     # kept across iterations and steps while each iteration on it contracts the residual
@@ -382,6 +476,20 @@ class SolverSpec:
 
 @dataclass(frozen=True)
 class OutputSpec:
+    # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
+    # key -> (allowed values, meaning).
+    FIELD_DOC = {
+        "times": ("numbers >= 0, increasing", "output times, s; the end time is always "
+                  "written"),
+        "every": (">= 0 (0: only at times)", "also write every this many steps"),
+        "xdmf": ("true | false", "write fields.xdmf"),
+        "figures": ("true | false", "write figures/"),
+        "residuals": ("true | false", "write residuals.csv: every SNES iteration's residual "
+                      "norm"),
+        "checkpoint_every": (">= 0 (0: only at output times and the end)",
+                             "write checkpoint.h5 every this many steps, at output times "
+                             "and at the end"),
+    }
     times: tuple[float, ...] = ()  # output times; the end time is always written
     every: int = 0  # also write every this many steps (0: only at `times`)
     xdmf: bool = True
@@ -404,12 +512,17 @@ class OutputSpec:
 @dataclass(frozen=True)
 class Rigid:
     """v = 0 (a closed gate, a clamped wall)."""
+    FIELD_DOC = {"kind": ('"rigid"', "v = 0 (a closed gate, a clamped wall)")}
     kind: str = "rigid"
 
 
 @dataclass(frozen=True)
 class Velocity:
     """Prescribed velocity; each component a number or an expression in t, x, y."""
+    FIELD_DOC = {
+        "value": ("[vx, vy], numbers or expressions in t, x, y", "the prescribed velocity, m/s"),
+        "kind": ('"velocity"', "a prescribed velocity"),
+    }
     value: tuple = (0.0, 0.0)
     kind: str = "velocity"
 
@@ -418,6 +531,13 @@ class Velocity:
 class Traction:
     """Prescribed traction: a normal pressure (compressive positive) plus a vector; each a
     number or an expression in t, x, y (a ramped load: "1e4 * min(t / 0.5, 1)")."""
+    FIELD_DOC = {
+        "pressure": ("a number or an expression in t, x, y", "normal pressure, compressive "
+                     "positive, Pa"),
+        "vector": ("[tx, ty], numbers or expressions in t, x, y", "traction added to the "
+                   "pressure's, Pa"),
+        "kind": ('"traction"', "a prescribed traction t = -p n + vector (0: a free surface)"),
+    }
     pressure: float | str = 0.0
     vector: tuple = (0.0, 0.0)
     kind: str = "traction"
@@ -428,6 +548,11 @@ class Slip:
     """v.n = v_w without friction. `normal_velocity` v_w: the wall's own speed along its
     outward normal (positive: it moves away from the material, like a retaining wall
     yielding; negative: a piston), a number or an expression in t."""
+    FIELD_DOC = {
+        "normal_velocity": ("a number or an expression in t", "the wall's speed v_w along its "
+                            "outward normal, m/s (positive: away from the material)"),
+        "kind": ('"slip"', "v.n = v_w, no friction"),
+    }
     normal_velocity: float | str = 0.0
     kind: str = "slip"
 
@@ -435,12 +560,20 @@ class Slip:
 @dataclass(frozen=True)
 class Symmetry:
     """A symmetry line of a half model: v.n = 0 without friction."""
+    FIELD_DOC = {"kind": ('"symmetry"', "a symmetry line (or a round silo's axis): v.n = 0, "
+                                      "no friction")}
     kind: str = "symmetry"
 
 
 @dataclass(frozen=True)
 class Friction:
     """v.n = v_w with Coulomb friction, |t_t| <= mu_w p_n (v_w as for `slip`)."""
+    FIELD_DOC = {
+        "mu_w": (">= 0 (0: built as a slip wall)", "wall friction coefficient: |t_t| <= mu_w p_n"),
+        "normal_velocity": ("a number or an expression in t", "the wall's speed v_w along its "
+                            "outward normal, m/s (positive: away from the material)"),
+        "kind": ('"friction"', "v.n = v_w with Coulomb friction"),
+    }
     mu_w: float = 0.4
     normal_velocity: float | str = 0.0
     kind: str = "friction"
@@ -469,6 +602,23 @@ def _validate_boundary(name: str, spec) -> None:
 
 @dataclass(frozen=True)
 class Scene:
+    FIELD_DOC = {
+        "name": ("1-64 letters, digits, '-', '_', '.' (not only dots)", "the scene's name; "
+                 "the default output folder is results/<name>"),
+        "description": ("any string", "one line saying what the scene is"),
+        "mesh": ("a table", "where the mesh comes from"),
+        "geometry": ("a table", "the bin-hopper's dimensions (used when [mesh] names no "
+                     "file, polygon or script) and the model: plane or axisymmetric"),
+        "material": ("a table", "the material law and its constants"),
+        "loading": ("a table", "gravity and whether the scene is quasi-static"),
+        "initial": ("a table", "where the run starts"),
+        "time": ("a table", "step size, end time and step control"),
+        "solver": ("a table", "the nonlinear and linear solvers"),
+        "output": ("a table", "what is written, and when"),
+        "boundaries": ("at least one named boundary", "each mesh boundary's kind and values"),
+        "base_dir": ("not a key of the file", "the scene file's folder, where relative mesh "
+                     "paths start (set by load_scene)"),
+    }
     name: str = "scene"
     description: str = ""
     mesh: MeshSpec = field(default_factory=MeshSpec)
