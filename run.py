@@ -13,7 +13,7 @@ if __name__ == "__main__":
     except ValueError as err:
         print(f"error: {err}", file=sys.stderr)
         sys.exit(2)
-    if ranks is not None:
+    if ranks is not None and not {"-h", "--help"} & set(rest):  # help needs no ranks
         sys.exit(launch(ranks, rest, os.path.abspath(__file__)))
     from hopper_fenicsx.cli.main import main  # MPI starts here, in the ranks only
-    sys.exit(main())
+    sys.exit(main(rest))

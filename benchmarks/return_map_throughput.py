@@ -22,7 +22,7 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hopper_fenicsx.materials.mohr_coulomb import (  # noqa: E402
+from hopper_fenicsx.materials.return_map import (  # noqa: E402
     MohrCoulomb,
     consistent_tangent,
     return_map,

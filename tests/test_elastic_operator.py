@@ -19,6 +19,8 @@ from petsc4py import PETSc
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.model import forms
 from hopper_fenicsx.model import pruning
+from hopper_fenicsx.materials.elastic import ElasticMaterial, hooke_increment
+from hopper_fenicsx.materials.newtonian import Newtonian
 from hopper_fenicsx.scene.spec import MaterialSpec
 
 pytestmark = pytest.mark.parallel
@@ -46,8 +48,7 @@ def divergence(s, x, axisymmetric: bool):
 def scene_with(terms: str):
     dynamic = terms == "dynamic"
     return types.SimpleNamespace(
-        material=types.SimpleNamespace(model="elastic", rho=RHO,
-                                       viscosity=VISCOSITY if dynamic else 0.0),
+        material=MaterialSpec(model="elastic", rho=RHO, viscosity=VISCOSITY if dynamic else 0.0),
         loading=types.SimpleNamespace(gravity=0.0, quasi_static=not dynamic), boundaries={})
 
 
@@ -63,16 +64,16 @@ def l2_error(n: int, degree: int, terms: str, axisymmetric: bool = False) -> flo
                             stress_n=stress_n, dt=dt, inverse_dt=dolfinx.fem.Constant(
                                 mesh, PETSc.ScalarType(100.0)),
                             time=dt, gravity=None, E=material.E, axisymmetric=axisymmetric)
-    elastic = forms.ElasticMaterial(material, ctx)
+    elastic = ElasticMaterial(material, ctx)
     scene = scene_with(terms)
     x = ufl.SpatialCoordinate(mesh)
     v_exact = exact_velocity(x, axisymmetric)
-    stress_exact = forms.elastic_stress_increment(
+    stress_exact = hooke_increment(
         dt * forms.strain_vector(v_exact, ctx.radius), elastic.lmbda, elastic.shear_modulus)
     source = -divergence(stress_exact, x, axisymmetric)
     if terms == "dynamic":
-        source += (-divergence(forms.viscous_stress(v_exact, VISCOSITY, ctx.radius), x,
-                               axisymmetric)
+        source += (-divergence(Newtonian(MaterialSpec(viscosity=VISCOSITY)).stress(ctx, v_exact),
+                               x, axisymmetric)
                    + RHO * v_exact / dt + RHO * ufl.grad(v_exact) * v_exact)
     weight = x[0] if axisymmetric else 1.0
     named = forms.bulk_terms(ctx, elastic, scene, pruning.plan(scene))

@@ -7,7 +7,7 @@ rows): the assembled matrix of full Newton (`solver.jacobian = "newton"`, the de
 the matrix-free action of `solver.linear = "krylov"`. Both pass a Taylor test against the
 residual (remainder O(eps^2)); the one documented exception is the quasi-static Newton
 matrix at apex points, where the return map's derivative is zero and the matrix carries a
-small elastic floor instead (forms.MohrCoulombMaterial.TANGENT_FLOOR): that test switches the
+small elastic floor instead (MohrCoulombMaterial.TANGENT_FLOOR): that test switches the
 floor's indicator off to show that nothing else differs.
 """
 import dataclasses
@@ -107,7 +107,7 @@ def taylor_remainders(solver, x, w):
 
 def composition(problem, comm):
     """Global counts of the iterate's return-map regions and of sliding/stuck wall nodes."""
-    from hopper_fenicsx.materials import mohr_coulomb as material
+    from hopper_fenicsx.materials import return_map as material
     region = problem.material._result.region
     counts = {name: comm.allreduce(int(np.sum(region == code))) for name, code in
               (("elastic", material.ELASTIC), ("plane", material.PLANE),

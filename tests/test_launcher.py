@@ -2,6 +2,7 @@
 repeat the ranks' own line are dropped while everything else passes (the Ctrl-C itself:
 tests/test_resume.py)."""
 import io
+import os
 import subprocess
 import sys
 
@@ -49,3 +50,25 @@ def test_the_non_zero_exit_banners_are_dropped_and_the_rest_kept():
     assert out.getvalue() == ("error: SIGINT: interrupted after step 5\n"
                               + RULE + "There are not enough slots available in the system\n"
                               + RULE + "mpirun: Forwarding signal 10 to job\n")
+
+
+@pytest.mark.parametrize("argv, says", [
+    (["--help"], ["run.py -n N", "run.py study NAME", "work-precision"]),
+    (["-n", "2", "--help"], ["usage: run.py", "run.py -n N"]),  # help starts no ranks
+    (["study", "--help"], ["work-precision", "stability", "flow-pattern"]),
+    (["-n", "2", "study", "-h"], ["usage: run.py [-n N] study NAME"]),
+])
+def test_help_names_every_entry_point_and_starts_no_ranks(tmp_path, argv, says):
+    fake = tmp_path / "bin"  # an mpirun that fails: help must not start one
+    fake.mkdir()
+    (fake / "mpirun").write_text("#!/bin/sh\nexit 1\n")
+    (fake / "mpirun").chmod(0o755)
+    env = {**os.environ, "PATH": f"{fake}:{os.environ['PATH']}"}
+    work = tmp_path / "work"
+    work.mkdir()
+    done = subprocess.run([sys.executable, str(ROOT / "run.py"), *argv], capture_output=True,
+                          text=True, cwd=work, env=env, timeout=120)
+    assert done.returncode == 0, done.stderr
+    for text in says:
+        assert text in done.stdout
+    assert list(work.iterdir()) == []

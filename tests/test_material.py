@@ -9,7 +9,10 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx.errors import SceneError
-from hopper_fenicsx.materials.mohr_coulomb import (
+from hopper_fenicsx.materials.elastic import elastic_compliance, elastic_stiffness
+from hopper_fenicsx.materials.kinematics import jaumann_update
+from hopper_fenicsx.materials.newtonian import viscous_stress
+from hopper_fenicsx.materials.return_map import (
     APEX,
     EDGE_COMPRESSION,
     EDGE_EXTENSION,
@@ -18,13 +21,9 @@ from hopper_fenicsx.materials.mohr_coulomb import (
     TENSION_CUTOFF,
     MohrCoulomb,
     consistent_tangent,
-    elastic_compliance,
-    elastic_stiffness,
-    jaumann_update,
     principal_stresses,
     return_map,
     update_stress,
-    viscous_stress,
     yield_function,
 )
 

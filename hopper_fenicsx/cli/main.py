@@ -81,8 +81,14 @@ def main(argv=None) -> int:
     if given[:1] == ["study"]:  # run.py study NAME ...: hopper_fenicsx.studies
         from hopper_fenicsx.studies import main as study_main
         return study_main(given[1:])
+    from hopper_fenicsx.studies import STUDIES
     parser = argparse.ArgumentParser(
-        prog="run.py", description="Simulate granular filling/discharge of a bin-hopper.")
+        prog="run.py", description="Simulate granular filling/discharge of a bin-hopper.",
+        formatter_class=argparse.RawDescriptionHelpFormatter,
+        epilog="other entry points:\n"
+               "  run.py -n N ARGS...        ARGS on N MPI ranks (mpirun; Ctrl-C stops cleanly)\n"
+               "  run.py study NAME ARGS...  a study: " + ", ".join(STUDIES)
+               + " (run.py study --help)")
     parser.add_argument("scene", help=f"a scene file or a built-in scene "
                         f"({', '.join(builtin_scenes())})")
     parser.add_argument("-o", "--output", help="output folder (default: results/SCENE)")

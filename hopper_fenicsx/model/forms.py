@@ -23,6 +23,7 @@ import numpy as np
 import ufl
 from petsc4py import PETSc
 
+from hopper_fenicsx.materials import interface as materials
 from hopper_fenicsx.platform import compat
 
 
@@ -72,17 +73,6 @@ def gradient_product(a, w, radius=None):
     radial motion as it does any other)."""
     product = ufl.inner(ufl.grad(a), ufl.grad(w))
     return product if radius is None else product + a[0] * w[0] / radius ** 2
-
-
-def elastic_stress_increment(strain, lmbda, shear_modulus):
-    """Isotropic Hooke's law on a plane-strain 4-vector strain increment."""
-    volumetric = strain[0] + strain[1] + strain[2]
-    return ufl.as_vector([lmbda * volumetric + 2 * shear_modulus * strain[i] for i in range(3)]
-                         + [2 * shear_modulus * strain[3]])
-
-
-def lame_parameters(E: float, nu: float) -> tuple[float, float]:
-    return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
 
 
 @dataclass
@@ -157,6 +147,33 @@ class FormContext:
     def constant(self, value):
         return dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(value))
 
+    # What a material uses to keep its history (materials.interface.FormContext).
+    @property
+    def quadrature_degree(self) -> int:
+        return quadrature_degree(self.velocity_degree)
+
+    @property
+    def points(self):
+        """The reference points of the stress history's quadrature rule."""
+        return compat.quadrature_points(self.mesh, self.quadrature_degree)
+
+    def point_space(self, size: int):
+        """A quadrature space of `size` values per history point."""
+        return compat.quadrature_space(self.mesh, self.quadrature_degree, size)
+
+    def function(self, space, name: str | None = None):
+        return dolfinx.fem.Function(space) if name is None else dolfinx.fem.Function(
+            space, name=name)
+
+    def point_expression(self, expression):
+        return dolfinx.fem.Expression(expression, self.points)
+
+    def point_values(self, expression, space=None):
+        return compat.quadrature_values(expression, self.Q if space is None else space)
+
+    def interpolate_points(self, function, expression) -> None:
+        compat.interpolate_quadrature(function, expression)
+
 
 class RadialMeasure:
     """A UFL measure whose integrals carry the weight r: `f * RadialMeasure(dx, r)` is
@@ -170,219 +187,31 @@ class RadialMeasure:
         return (integrand * self.radius) * self.measure
 
 
-def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convection,
-                  weight: float = 1.0):
-    """s* = s^n - dt v^n.grad s^n + dt (w^n s^n - s^n w^n), explicit (the paper's r_n, tau).
-
-    Both terms belong to the Eulerian description of a flowing (dynamic) scene, which passes
-    its `convection` (the upwind step of `convection.py`); the Jaumann rotation uses the spin
-    of v^n. A quasi-static fill is a small-displacement problem: it keeps s* = s^n, since
-    rotating by the last step's spin would load a body that is at rest; it does none of this
-    work (pruning.py), or with prune=False does it and weighs it by `weight` = 0.
-    """
-    from hopper_fenicsx.materials.mohr_coulomb import jaumann_update
-    transported = convection.apply(history) if convection.active else history
-    transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
-    if weight == 1.0:
-        return transported
-    return history + weight * (transported - history)
-
-
-class _StressHistory:
-    """What both materials share: the committed stress s^n at the quadrature points and the
-    step's start state s* computed from it in `begin_step`."""
-
-    def __init__(self, ctx: FormContext, convection, transport_weight: float = 1.0):
-        """`convection`: the stress transport of a dynamic scene (None: no transport, and
-        no spin gradient compiled); `transport_weight`: 1, or 0 for a quasi-static scene
-        that keeps the transport's work without its effect (prune=False)."""
-        self.ctx, self.convection = ctx, convection
-        self.transport_weight = transport_weight
-        self.points = compat.quadrature_points(ctx.mesh, quadrature_degree(ctx.velocity_degree))
-        # One value per stress point (the layout of the stress history's points).
-        self.scalar_space = compat.quadrature_space(ctx.mesh,
-                                                    quadrature_degree(ctx.velocity_degree), 1)
-        self._spin_gradient = None if convection is None else dolfinx.fem.Expression(
-            ufl.grad(ctx.v_n), self.points)
-        self.start = dolfinx.fem.Function(ctx.Q, name="stress_start")
-
-    @staticmethod
-    def values(function) -> np.ndarray:
-        bs = function.function_space.dofmap.index_map_bs
-        return function.x.array.reshape(-1, bs)
-
-    def show_committed(self):
-        """Make the trial stress at dt = 0 the committed one (for post-processing)."""
-        self.start.x.array[:] = self.ctx.stress_n.x.array
-
-    def load_state(self, other) -> None:
-        """Take over another material's committed internal variables (same spaces)."""
-        for name, function in self.output_fields().items():
-            theirs = other.output_fields().get(name)
-            if theirs is not None:
-                function.x.array[:] = theirs.x.array
-
-    def begin_step(self):
-        history = self.values(self.ctx.stress_n)
-        if self.convection is None:
-            self.values(self.start)[:] = history
-            return
-        grad_v = compat.quadrature_values(self._spin_gradient, self.ctx.Q)
-        self.values(self.start)[:] = start_of_step(history, grad_v, float(self.ctx.dt.value),
-                                                   self.convection, self.transport_weight)
-
-
-class ElasticMaterial(_StressHistory):
-    """Linear isotropic elasticity in rate form: s^{n+1} = s* + D : (dt d(v))."""
-
-    needs_return_map = False
-
-    def __init__(self, spec, ctx: FormContext, convection=None, transport_weight=1.0):
-        super().__init__(ctx, convection, transport_weight)
-        self.spec = spec
-        self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
-        self._commit_expression = dolfinx.fem.Expression(self.stress(ctx), self.points)
-
-    def stress(self, ctx: FormContext):
-        """The step's trial stress as a UFL 4-vector of the unknown velocity."""
-        increment = elastic_stress_increment(ctx.dt * ctx.strain_vector(ctx.v),
-                                             self.lmbda, self.shear_modulus)
-        return self.start + increment
-
-    def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
-        return None  # the stress is UFL in v: its derivative comes with the residual's
-
-    def update(self):
-        pass
-
-    def update_tangent(self):
-        pass
-
-    def commit(self):
-        compat.interpolate_quadrature(self.ctx.stress_n, self._commit_expression)
-
-    def output_fields(self) -> dict:
-        return {}
-
-
-class MohrCoulombMaterial(_StressHistory):
-    """Non-associated Mohr-Coulomb with a Jaumann rate, returned at the quadrature points.
-
-    The return map is NumPy point maths (`material.py`) evaluated inside the residual
-    callback on the trial velocity; the committed history changes only in `commit()`, after
-    SNES has converged, so line searches and rejected iterates never touch it. The Jacobian's
-    stress block uses the tangent at the iterate where the Jacobian is assembled (the step's
-    start in the frozen mode): `consistent` (the return map's derivative) or `elastic`.
-    """
-
-    needs_return_map = True
-    # At the apex of a cohesionless cone (c = 0: the free surface, the outlet, any point
-    # pulled into tension) the return map sends a whole cone of trial states to the zero
-    # stress, so its derivative there is exactly zero. A dynamic scene's mass keeps the
-    # matrix invertible anyway, and its Jacobian is exact everywhere. A quasi-static scene
-    # has no mass: there the assembled matrix adds this fraction of the elastic stiffness
-    # at the apex points only (`apex_floor`), and is exact everywhere else, so Newton still
-    # converges quadratically once the active set (elastic / plane / edge / apex, stick /
-    # slip) has settled and no point stays at the apex. The matrix-free exact action never
-    # carries it.
-    TANGENT_FLOOR = 1e-3
-
-    def __init__(self, spec, ctx: FormContext, tangent: str = "consistent", convection=None,
-                 apex_floor: bool = True, transport_weight: float = 1.0):
-        from hopper_fenicsx.materials import mohr_coulomb as point_maths
-        super().__init__(ctx, convection, transport_weight)
-        self.spec, self.tangent_kind = spec, tangent
-        self.floor = self.TANGENT_FLOOR if apex_floor else 0.0
-        self.maths = point_maths
-        self.point_material = point_maths.MohrCoulomb(
-            E=spec.E, nu=spec.nu, phi=spec.phi, psi=spec.psi, c=spec.c,
-            tension_cutoff=spec.tension_cutoff_or_none)
-        self.D = point_maths.elastic_stiffness(spec.E, spec.nu)
-        self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
-        degree = quadrature_degree(ctx.velocity_degree)
-        self.trial = dolfinx.fem.Function(ctx.Q, name="stress")  # of the current iterate
-        self.tangent = dolfinx.fem.Function(compat.quadrature_space(ctx.mesh, degree, 16))
-        scalar = compat.quadrature_space(ctx.mesh, degree, 1)
-        self.apex = dolfinx.fem.Function(scalar, name="apex")  # 1 where the tangent is 0
-        self.plastic_strain = dolfinx.fem.Function(scalar, name="equivalent_plastic_strain")
-        self.yielded = dolfinx.fem.Function(scalar, name="yielded")
-        self._strain = dolfinx.fem.Expression(ctx.dt * ctx.strain_vector(ctx.v), self.points)
-        self._result = None
-
-    def stress(self, ctx):
-        return self.trial
-
-    def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
-        """The stress block: the tangent at the iterate times the trial strain increment.
-
-        The assembled matrix (`preconditioner`) of a quasi-static scene adds the elastic
-        floor at the apex points (see TANGENT_FLOOR); the exact Jacobian's action never.
-        """
-        C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
-        increment = ctx.dt * ctx.strain_vector(trial)
-        d_stress = C * increment
-        if preconditioner and self.floor > 0:
-            d_stress = d_stress + self.floor * self.apex * elastic_stress_increment(
-                increment, self.lmbda, self.shear_modulus)
-        return ctx.stress_power(d_stress, ctx.w) * ctx.dx
-
-    def _trial_stress(self):
-        strain = compat.quadrature_values(self._strain, self.ctx.Q)
-        return self.values(self.start) + strain @ self.D.T
-
-    def update(self):
-        """The return map on the current iterate: the stress the residual assembles."""
-        self._result = self.maths.return_map(self._trial_stress(), self.point_material)
-        self.values(self.trial)[:] = self._result.stress
-
-    def update_tangent(self):
-        trial = self._trial_stress()
-        if self.tangent_kind == "elastic":
-            C = np.broadcast_to(self.D, (trial.shape[0], 4, 4))
-            self.apex.x.array[:] = 0.0
-        else:
-            C = self.maths.consistent_tangent(trial, self.point_material)
-            region = self.maths.return_map(trial, self.point_material).region
-            self.apex.x.array[:] = (region == self.maths.APEX).astype(float)
-        self.values(self.tangent)[:] = C.reshape(-1, 16)
-
-    def commit(self):
-        self.update()
-        self.values(self.ctx.stress_n)[:] = self._result.stress
-        self.plastic_strain.x.array[:] += self._result.equivalent_plastic_strain
-        # "yielded": the committed stress mobilises the full strength (it lies on the yield
-        # surface), whether or not this particular step flowed: the plastic zone of the state.
-        stress = self._result.stress
-        scale = np.linalg.norm(stress, axis=1) + self.point_material.c + 1.0
-        on_surface = self.maths.yield_function(stress, self.point_material) >= -1e-6 * scale
-        self.yielded.x.array[:] = (on_surface | self._result.yielded).astype(float)
-
-    def output_fields(self) -> dict:
-        return {"equivalent_plastic_strain": self.plastic_strain, "yielded": self.yielded}
-
-
 def material_for(spec, ctx: FormContext, tangent: str = "consistent", convection=None,
                  apex_floor: bool = True, plan=None, transport_weight: float = 1.0):
-    """`apex_floor`: whether the assembled Jacobian needs the apex floor (a scene without
-    mass, see MohrCoulombMaterial.TANGENT_FLOOR). An elastic material whose `plan` keeps the
+    """The scene's material (materials.interface.MATERIALS). `apex_floor`: whether the
+    assembled Jacobian needs the apex floor (a scene without mass, see
+    MohrCoulombMaterial.TANGENT_FLOOR). An elastic material whose `plan` keeps the
     plasticity (prune=False) runs as Mohr-Coulomb with a cohesion no stress reaches."""
     if spec.model == "elastic" and plan is not None and plan.keeps("plasticity"):
         from hopper_fenicsx.model.pruning import UNREACHABLE_COHESION
         spec = dataclasses.replace(spec, model="mohr_coulomb", c=UNREACHABLE_COHESION)
-    if spec.model == "elastic":
-        return ElasticMaterial(spec, ctx, convection, transport_weight)
-    if spec.model == "mohr_coulomb":
-        return MohrCoulombMaterial(spec, ctx, tangent, convection, apex_floor,
-                                   transport_weight)
-    raise NotImplementedError(f"material model '{spec.model}' is not available")
+    cls = materials.material_class(spec.model)
+    options = {"tangent": tangent, "apex_floor": apex_floor} if cls.needs_return_map else {}
+    return cls(spec, ctx, convection=convection, transport_weight=transport_weight, **options)
 
 
-def viscous_stress(v, mu, radius=None):
-    """2 mu dev(d) as a 4-vector [xx, yy, zz, xy]: dev takes a third of the 3-D trace, with
-    d_zz = 0 in plane strain and the hoop rate v_r / r in an axisymmetric section."""
-    d = strain_vector(v, radius)
-    mean = (d[0] + d[1] + d[2]) / 3
-    return ufl.as_vector([2 * mu * (d[i] - mean) for i in range(3)] + [2 * mu * d[3]])
+def rate_law_for(scene, plan):
+    """The scene's rate law as the terms use it: at its own coefficients where the scene
+    needs it, at coefficient 1 where the plan keeps it at zero weight (prune=False)."""
+    return materials.rate_law_for(scene.material, unit=not plan.needed("viscous"))
+
+
+def total_stress(history, law, ctx, v):
+    """The stress the walls and supports carry: the rate-independent history plus the rate
+    law's stress of v (None: no rate law), as the residual's "stress" and "viscous" terms
+    sum it. The XDMF writes this of the committed state."""
+    return history if law is None else history + law.stress(ctx, v)
 
 
 def _unless_needed(ctx: FormContext, plan, name: str, form):
@@ -397,9 +226,9 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
     quasi_static = scene.loading.quasi_static
     terms = {"stress": ctx.stress_power(material.stress(ctx), w) * ctx.dx}
     if plan.keeps("viscous"):
-        mu = scene.material.viscosity if plan.needed("viscous") else 1.0
+        law = rate_law_for(scene, plan)
         terms["viscous"] = _unless_needed(ctx, plan, "viscous", ctx.stress_power(
-            viscous_stress(ctx.v, mu, ctx.radius), w) * ctx.dx)
+            law.stress(ctx, ctx.v), w) * ctx.dx)
     if plan.keeps("step_viscosity") and quasi_static:
         # A dashpot on the step's departure from its predicted velocity (v^n scaled by the
         # load's rate: v^n while a load ramps, 0 once it holds), viscosity
@@ -424,8 +253,8 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
         # of 1e-2 E dt (the ratio the paper's viscosity has at its own dt). The dashpot
         # acts on v - v^n, O(dt) per step like backward Euler's own error, and vanishes in
         # a steady flow and as dt falls to mu / (1e-2 E).
-        top_up = ufl.max_value(
-            scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - scene.material.viscosity, 0.0)
+        floor = materials.rate_law_for(scene.material).floor_viscosity
+        top_up = ufl.max_value(scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - floor, 0.0)
         dashpot = top_up * ctx.gradient_product(ctx.v - ctx.v_n, w)
         terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", dashpot * ctx.dx)
     if plan.keeps("inertia"):

@@ -14,6 +14,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
+from hopper_fenicsx.materials import interface as materials
 from hopper_fenicsx.scene import spec as scene_mod
 from hopper_fenicsx.scene.expressions import constant_or_parse
 
@@ -61,8 +62,8 @@ def step_viscosity_reason(scene) -> tuple[bool, str]:
     """(whether a step needs the step viscosity, why): only a rate-independent step of
     non-associated Mohr-Coulomb, which loses ellipticity at first yield (forms.bulk_terms)."""
     material = scene.material
-    if material.model != "mohr_coulomb":
-        return False, "material.model = elastic: no yield, the step is well posed"
+    if not materials.material_class(material.model).needs_return_map:
+        return False, f"material.model = {material.model}: no yield, the step is well posed"
     if material.psi >= material.phi:
         return False, "psi = phi: associated flow, the step is well posed"
     solver = scene.solver
@@ -75,7 +76,7 @@ def step_viscosity_reason(scene) -> tuple[bool, str]:
         return False, "solver.dynamic_step_viscosity = 0"
     # Retries only shorten the step, so the scene's dt decides.
     floor = solver.dynamic_step_viscosity * material.E * scene.time.dt
-    if floor > material.viscosity * (1 + 1e-9):
+    if floor > materials.rate_law_for(material).floor_viscosity * (1 + 1e-9):
         return True, (f"material.viscosity = {material.viscosity:g} Pa s is below "
                       f"{solver.dynamic_step_viscosity:g} E dt = {floor:.4g} Pa s")
     return False, (f"material.viscosity = {material.viscosity:g} Pa s >= "
@@ -94,15 +95,12 @@ def plan(scene, prune: bool = True) -> Plan:
     material, loading = scene.material, scene.loading
     dynamic = not loading.quasi_static
     static_reason = "loading.quasi_static = true"
+    law = materials.rate_law_for(material)
     pieces = [
         Piece("plasticity", "the Mohr-Coulomb return map and consistent tangent at every "
               "stress point; the trial stress, tangent, plastic strain and yielded fields",
-              material.model == "mohr_coulomb",
-              "material.model = mohr_coulomb" if material.model == "mohr_coulomb" else
-              "material.model = elastic: no yield surface"),
-        Piece("viscous", "the viscous term 2 mu dev d(v) : grad w; the viscous stress in "
-              "fields.xdmf", material.viscosity > 0,
-              f"material.viscosity = {material.viscosity:g} Pa s"),
+              *materials.material_class(material.model).pruning(material)),
+        Piece("viscous", law.what, law.active, law.reason),
         Piece("inertia", "the inertia and momentum-convection terms; the kinetic energy "
               "and the CFL number in history.csv", dynamic,
               "loading.quasi_static = false" if dynamic else static_reason),

@@ -218,10 +218,10 @@ class FieldWriter:
         # velocity (the committed one: this writes inside committed_state()), as in the
         # residual's "stress" and "viscous" terms; what the walls and supports carry.
         stresses = {"stress": problem.stress_n}
-        viscosity = problem.scene.material.viscosity
         if problem.plan.needed("viscous"):  # written only where it exists
-            viscous = forms.viscous_stress(problem.v, viscosity, problem.ctx.radius)
-            stresses = {"stress": problem.stress_n + viscous, "viscous_stress": viscous}
+            law = forms.rate_law_for(problem.scene, problem.plan)
+            stresses = {"stress": forms.total_stress(problem.stress_n, law, problem.ctx, problem.v),
+                        "viscous_stress": law.stress(problem.ctx, problem.v)}
         tensor_space = compat.tensor_dg_space(mesh, 0, 4)
         self.stresses = {
             prefix: ([dolfinx.fem.Function(cell_space, name=f"{prefix}_{c}")

@@ -27,10 +27,16 @@ IGNORED = {"name": None, "description": None, "output": None,
                       "line_search", "max_iterations", "stall_iterations", "creep_iterations"),
            "time": ("dt", "t_end", "error_estimate")}
 MEASURES = ("segment_normal", "profile")
+# Keys the scene language gained after the stored studies ran, left out of the fingerprint
+# at the value that is the scene those studies ran (section, key) -> value.
+NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {}}
 
 
 def fingerprint(scene) -> str:
     data = scene.to_dict()
+    for (section, key), value in NEUTRAL.items():
+        if data.get(section, {}).get(key) == value:
+            data[section].pop(key)
     for section, keys in IGNORED.items():
         if keys is None:
             data.pop(section, None)

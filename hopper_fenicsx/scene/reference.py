@@ -39,7 +39,7 @@ def type_name(hint) -> str:
         return "boolean"
     if hint is str:
         return "string"
-    if hint == spec.MeshParameters:
+    if hint in (spec.MeshParameters, spec.LawParameters):
         return "table"
     if hint is tuple or typing.get_origin(hint) is tuple:
         args = typing.get_args(hint)
@@ -66,7 +66,7 @@ def default_text(f: dataclasses.Field) -> str:
         return "(required)"
     if dataclasses.is_dataclass(value) or isinstance(value, dict) and not value:
         return "(table)" if dataclasses.is_dataclass(value) else "{}"
-    if isinstance(value, tuple) and f.name == "parameters":
+    if isinstance(value, tuple) and f.name in ("parameters", "viscous_parameters"):
         return "{}"
     return _value_text(value)
 

@@ -19,7 +19,7 @@ import numpy as np
 from hopper_fenicsx.errors import SceneError
 from hopper_fenicsx.scene.expressions import constant_or_parse
 from hopper_fenicsx.scene.geometry import DEFAULT_MESHES, MAX_CELLS, BinHopper, estimated_cells
-from hopper_fenicsx.materials.mohr_coulomb import MohrCoulomb
+from hopper_fenicsx.materials import interface as materials
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
 SCENE_DIR = PACKAGE_DIR / "scenes"
@@ -95,6 +95,7 @@ _SCENE_NAME = re.compile(r"[A-Za-z0-9_.-]{1,64}")
 # A [mesh.parameters] table: (name, value) pairs, sorted by name, so that the frozen spec
 # holds no mutable dict and two scenes with the same table compare equal.
 MeshParameters = tuple[tuple[str, typing.Union[int, float, str]], ...]
+LawParameters = tuple[tuple[str, float], ...]  # a rate law's own parameters, by name
 
 
 @dataclass(frozen=True)
@@ -191,8 +192,11 @@ class MaterialSpec:
                               "(0: none)"),
         "tension_cutoff": ("-1 (none), or 0 to c cot(phi); mohr_coulomb only",
                            "the largest admissible principal stress, Pa"),
+        "viscous": ('"newtonian"', "the rate-dependent part added to the material's stress"),
+        "viscous_parameters": ("a table of name = number; none for newtonian",
+                               "the rate law's parameters other than viscosity"),
     }
-    model: str = "elastic"  # "elastic" | "mohr_coulomb"
+    model: str = "elastic"  # materials.interface.MATERIALS
     rho: float = 1600.0  # kg/m3
     E: float = 5.0e7  # Pa
     nu: float = 0.3
@@ -203,28 +207,26 @@ class MaterialSpec:
     # Mohr-Coulomb only: the largest admissible principal stress (Pa), 0 <= it <= c cot(phi);
     # NO_TENSION_CUTOFF (-1) means none.
     tension_cutoff: float = NO_TENSION_CUTOFF
+    viscous: str = "newtonian"  # the rate-dependent part (materials.interface.RATE_LAWS)
+    # The rate law's parameters other than material.viscosity (none for "newtonian").
+    viscous_parameters: LawParameters = ()
 
     def __post_init__(self):
-        _require(self.model in ("elastic", "mohr_coulomb"), "material.model",
-                 f"'{self.model}' is not one of elastic, mohr_coulomb")
         _require(self.rho > 0, "material.rho", f"density must be > 0, got {self.rho}")
-        _require(self.E > 0, "material.E", f"Young's modulus must be > 0, got {self.E}")
-        _require(-1.0 < self.nu < 0.5, "material.nu",
-                 f"Poisson's ratio must lie in (-1, 0.5), got {self.nu}")
-        _require(0.0 <= self.phi < 90.0, "material.phi",
-                 f"friction angle must lie in [0, 90) degrees, got {self.phi}")
-        _require(0.0 <= self.psi <= self.phi, "material.psi",
-                 f"dilatancy angle must lie in [0, phi={self.phi}], got {self.psi}")
-        _require(self.c >= 0, "material.c", f"cohesion must be >= 0, got {self.c}")
-        _require(self.viscosity >= 0, "material.viscosity",
-                 f"viscosity must be >= 0, got {self.viscosity}")
         if self.tension_cutoff_or_none is not None:
             # Not silently ignored: an elastic material has no yield surface to cut.
             _require(self.model == "mohr_coulomb", "material.tension_cutoff",
                      f"applies to model = \"mohr_coulomb\" only ({NO_TENSION_CUTOFF}: none)")
-            # The point-maths material owns the admissible range (>= 0, not above the apex).
-            MohrCoulomb(E=self.E, nu=self.nu, phi=self.phi, psi=self.psi, c=self.c,
-                        tension_cutoff=self.tension_cutoff)
+        pairs = self.viscous_parameters
+        pairs = tuple(sorted((pairs.items() if isinstance(pairs, typing.Mapping) else pairs)))
+        object.__setattr__(self, "viscous_parameters", pairs)
+        # The model and the rate law own their parameters' ranges (materials.interface).
+        materials.check(self)
+
+    @property
+    def viscous_arguments(self) -> dict:
+        """The rate law's own parameters, by name."""
+        return dict(self.viscous_parameters)
 
     @property
     def tension_cutoff_or_none(self) -> float | None:
@@ -691,6 +693,7 @@ class Scene:
         for section in SECTIONS:
             out[section] = dataclasses.asdict(getattr(self, section))
         out["mesh"]["parameters"] = self.mesh.arguments  # written as [mesh.parameters]
+        out["material"]["viscous_parameters"] = self.material.viscous_arguments
         out["boundaries"] = {n: dataclasses.asdict(s) for n, s in self.boundaries.items()}
         return out
 
@@ -729,6 +732,10 @@ def _coerce(value, hint, where: str):
         if not isinstance(value, dict):
             raise SceneError(where, f"expected a table of name = value, got {value!r}")
         return tuple(value.items())  # MeshSpec checks the names and values
+    if hint == LawParameters:
+        if not isinstance(value, dict):
+            raise SceneError(where, f"expected a table of name = number, got {value!r}")
+        return tuple((str(k), _coerce(v, float, f"{where}.{k}")) for k, v in value.items())
     if hint is tuple or origin is tuple:
         if not isinstance(value, (list, tuple)):
             raise SceneError(where, f"expected a list, got {value!r}")

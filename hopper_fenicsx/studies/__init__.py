@@ -11,6 +11,9 @@ import sys
 # name -> module (imported on use: a study pulls in dolfinx and matplotlib)
 STUDIES = {"work-precision": "work_precision", "stability": "stability",
            "flow-pattern": "flow_pattern"}
+SUMMARIES = {"work-precision": "error against run time over mesh, degree, dt and solver",
+             "stability": "the stability atlas: stiff and extreme scenes, each checked",
+             "flow-pattern": "mass or funnel flow over hopper angle and wall friction"}
 
 
 def folder_in_use(output) -> str | None:
@@ -26,6 +29,14 @@ def folder_in_use(output) -> str | None:
 
 def main(argv: list[str]) -> int:
     """`run.py study NAME [ARGS]`: the named study's own command line."""
+    if argv[:1] in (["-h"], ["--help"]):
+        from mpi4py import MPI
+        if MPI.COMM_WORLD.rank == 0:
+            print("usage: run.py [-n N] study NAME [ARGS...]\n\nstudies (run.py study NAME "
+                  "--help for each one's arguments):")
+            for name, summary in SUMMARIES.items():
+                print(f"  {name:16s}{summary}")
+        return 0
     if not argv or argv[0] not in STUDIES:
         from mpi4py import MPI
         names = ", ".join(STUDIES)

@@ -1,0 +1,106 @@
+"""Linear isotropic elasticity: the one home of the Lame parameters and of E and nu's
+admissible ranges, the point stiffness, and the elastic material of the forms (rate form:
+s^{n+1} = s* + D : (dt d(v))). The point maths import without UFL or dolfinx (the scene's
+validation and the return map use them)."""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.materials.history import StressHistory
+
+
+def lame_parameters(E: float, nu: float) -> tuple[float, float]:
+    """(lambda, G) of Young's modulus E and Poisson's ratio nu."""
+    return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
+
+
+def check_elastic(E, nu) -> tuple[float, float]:
+    """E and nu as floats, or the SceneError naming the one out of range."""
+    values = []
+    for name, value in (("E", E), ("nu", nu)):
+        try:
+            value = float(value)
+        except (TypeError, ValueError):
+            raise SceneError(f"material.{name}", f"must be a number, got {value!r}") from None
+        if not math.isfinite(value):
+            raise SceneError(f"material.{name}", f"must be finite, got {value!r}")
+        values.append(value)
+    E, nu = values
+    if not E > 0:
+        raise SceneError("material.E", f"Young's modulus must be > 0 Pa, got {E}")
+    if not -1.0 < nu < 0.5:
+        raise SceneError("material.nu", f"Poisson's ratio must be in (-1, 0.5), got {nu}")
+    return E, nu
+
+
+def elastic_stiffness(E: float, nu: float) -> np.ndarray:
+    """(4, 4) isotropic stiffness D with ``stress = strain @ D.T``.
+
+    Acts on ``[exx, eyy, ezz, exy]`` with tensor shear, hence ``D[3, 3] = 2G``.
+    """
+    lam, G = lame_parameters(E, nu)
+    D = np.zeros((4, 4))
+    D[:3, :3] = lam
+    D[[0, 1, 2, 3], [0, 1, 2, 3]] += 2.0 * G
+    return D
+
+
+def elastic_compliance(E: float, nu: float) -> np.ndarray:
+    """(4, 4) inverse of :func:`elastic_stiffness`: ``strain = stress @ C.T``."""
+    C = np.full((4, 4), 0.0)
+    C[:3, :3] = -nu / E
+    C[[0, 1, 2], [0, 1, 2]] = 1.0 / E
+    C[3, 3] = (1.0 + nu) / E  # 1 / (2G), tensor shear
+    return C
+
+
+def hooke_increment(strain, lmbda, shear_modulus):
+    """Isotropic Hooke's law on a 4-vector strain increment (UFL)."""
+    import ufl  # the forms' side only: the point maths above import without UFL
+    volumetric = strain[0] + strain[1] + strain[2]
+    return ufl.as_vector([lmbda * volumetric + 2 * shear_modulus * strain[i] for i in range(3)]
+                         + [2 * shear_modulus * strain[3]])
+
+
+class ElasticMaterial(StressHistory):
+    """Linear isotropic elasticity in rate form: the trial stress is UFL in v."""
+
+    needs_return_map = False
+
+    @staticmethod
+    def check(spec) -> None:
+        check_elastic(spec.E, spec.nu)
+
+    @staticmethod
+    def pruning(spec) -> tuple[bool, str]:
+        return False, "material.model = elastic: no yield surface"
+
+    def __init__(self, spec, ctx, convection=None, transport_weight=1.0, **_):
+        super().__init__(ctx, convection, transport_weight)
+        self.spec = spec
+        self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
+        self._commit_expression = ctx.point_expression(self.stress(ctx))
+
+    def stress(self, ctx):
+        """The step's trial stress as a UFL 4-vector of the unknown velocity."""
+        increment = hooke_increment(ctx.dt * ctx.strain_vector(ctx.v),
+                                    self.lmbda, self.shear_modulus)
+        return self.start + increment
+
+    def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
+        return None  # the stress is UFL in v: its derivative comes with the residual's
+
+    def update(self):
+        pass
+
+    def update_tangent(self):
+        pass
+
+    def commit(self):
+        self.ctx.interpolate_points(self.ctx.stress_n, self._commit_expression)
+
+    def output_fields(self) -> dict:
+        return {}

@@ -1,0 +1,572 @@
+"""Mohr-Coulomb point plasticity in vectorised NumPy: the return map and its tangent.
+
+Nothing here knows about meshes or dolfinx: every function maps arrays of
+point values to arrays of point values, so the same code serves quadrature
+points, tests and benchmarks.
+
+Conventions (the rest of the code relies on them)
+-------------------------------------------------
+* Plane strain.  A stress or strain state at N points is an ``(N, 4)`` array
+  ``[xx, yy, zz, xy]``.  The shear entry is the *tensor* component
+  (``eps_xy = gamma_xy / 2``), so a double contraction weighs it twice:
+  ``a : b = a_xx b_xx + a_yy b_yy + a_zz b_zz + 2 a_xy b_xy``.
+  ``eps_zz`` is zero for a plane-strain model, but the arrays carry it so the
+  same maps also serve generalised states; ``sigma_zz`` is a genuine principal
+  stress and takes part in the yield condition.
+* Tension positive.  A granular fill at rest has negative stresses.
+* Principal stresses are sorted ``s1 >= s2 >= s3``: ``s1`` is the least
+  compressive, ``s3`` the most compressive.
+* Angles are given in degrees (``MohrCoulomb.phi``, ``.psi``), cohesion and
+  stresses in Pa.
+* Velocity gradients are ``(N, 2, 2)`` arrays ``L[n, i, j] = dv_i/dx_j``.
+
+Mohr-Coulomb return map
+-----------------------
+Yield function and plastic potential (principal stresses, tension positive)::
+
+    f = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)
+    g = (s1 - s3) + (s1 + s3) sin(psi)
+
+The return is the implicit (backward-Euler) closest-point projection in the
+energy norm of the elastic stiffness, done in principal stress space with the
+trial principal directions (an isotropic return keeps them).  Because every
+face of the Mohr-Coulomb pyramid is a plane and the model is perfectly
+plastic, each return is a closed-form linear solve; there are no iterations.
+The region is selected as in de Souza Neto, Peric & Owen (2008), ch. 8:
+
+1. ``f(trial) <= 0``                        -> elastic (region 0).
+2. Return to the main plane (one multiplier).  If the result is still
+   ordered (``s1 >= s2 >= s3``)             -> plane (region 1).
+3. Otherwise the trial point lies beyond one of the two edges.  The plane
+   return moves the gaps ``s1 - s2`` and ``s2 - s3`` down at rates
+   ``2G(1 + sin psi)`` and ``2G(1 - sin psi)`` per unit multiplier, so the
+   gap that closes first tells which edge was crossed::
+
+       (1 - sin psi)(s1 - s2) <= (1 + sin psi)(s2 - s3)
+           -> edge s1 = s2 ("triaxial compression" edge, region 2)
+           else edge s2 = s3 ("triaxial extension" edge, region 3)
+
+   The edge return has two multipliers (main plane plus the neighbouring
+   plane of the sextant on the other side of the edge).  Only their sum
+   moves the stress along the edge; their difference is fixed by the edge
+   equality and is closed form too.
+4. If the edge result is out of order (``s2 < s3`` on edge 2, ``s1 < s2`` on
+   edge 3) the point lies beyond the apex: return to the apex
+   ``s1 = s2 = s3 = c cot(phi)`` (region 4), which is exactly zero for
+   ``c = 0``.  For ``phi = 0`` (Tresca) there is no apex and step 4 never
+   applies.
+
+At the apex of a non-associated model the plastic strain increment is taken
+as ``D^-1 (trial - apex)``, as de Souza Neto et al. do; it is not required to
+lie in the cone of the plastic-potential normals.
+
+Optional tension cut-off (approximate): after the Mohr-Coulomb return every
+principal stress above ``tension_cutoff`` is clipped to it (region 5).  This
+is not a multi-surface closest-point return; it is admissible (the clipped
+stress satisfies ``f <= 0`` because ``tension_cutoff <= c cot(phi)`` is
+enforced) and its tangent treats the clipped principal values as fixed.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+from functools import lru_cache
+from typing import NamedTuple
+
+import numpy as np
+
+from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.materials.elastic import (
+    check_elastic,
+    elastic_compliance,
+    elastic_stiffness,
+    lame_parameters,
+)
+from hopper_fenicsx.materials.kinematics import as_states as _as_states
+
+__all__ = [
+    "ELASTIC",
+    "PLANE",
+    "EDGE_COMPRESSION",
+    "EDGE_EXTENSION",
+    "APEX",
+    "TENSION_CUTOFF",
+    "MohrCoulomb",
+    "ReturnResult",
+    "principal_stresses",
+    "yield_function",
+    "return_map",
+    "consistent_tangent",
+    "update_stress",
+]
+
+#: Region codes returned in :attr:`ReturnResult.region`.
+ELASTIC = 0
+PLANE = 1
+EDGE_COMPRESSION = 2  # s1 = s2 > s3
+EDGE_EXTENSION = 3  # s1 > s2 = s3
+APEX = 4
+TENSION_CUTOFF = 5  # only with MohrCoulomb.tension_cutoff set
+
+# Voigt weights of the tensor-shear 4-vector in a double contraction.
+_W = np.array([1.0, 1.0, 1.0, 2.0])
+
+# Relative gap below which two in-plane principal stresses are treated as
+# equal when the tangent's spin term is formed (it then uses its limit).
+_SPIN_GAP = 1e-10
+
+
+@dataclass(frozen=True)
+class MohrCoulomb:
+    """Perfectly plastic, non-associated Mohr-Coulomb material.
+
+    E : Young's modulus (Pa), > 0.
+    nu : Poisson's ratio, -1 < nu < 0.5.
+    phi : friction angle (degrees), 0 <= phi < 90.  ``phi = 0`` is Tresca.
+    psi : dilatancy angle (degrees), 0 <= psi <= phi.
+    c : cohesion (Pa), >= 0.
+    tension_cutoff : optional largest admissible principal stress (Pa);
+        0 <= tension_cutoff <= c cot(phi).  See the module docstring: it is a
+        simple clip, not a closest-point return.
+    """
+
+    E: float
+    nu: float
+    phi: float
+    psi: float = 0.0
+    c: float = 0.0
+    tension_cutoff: float | None = None
+
+    def __post_init__(self):
+        def number(name):
+            value = getattr(self, name)
+            try:
+                value = float(value)
+            except (TypeError, ValueError):
+                raise SceneError(f"material.{name}", f"must be a number, got {value!r}") from None
+            if not math.isfinite(value):
+                raise SceneError(f"material.{name}", f"must be finite, got {value!r}")
+            object.__setattr__(self, name, value)
+            return value
+
+        E, nu = check_elastic(self.E, self.nu)  # the elastic part's own ranges
+        object.__setattr__(self, "E", E)
+        object.__setattr__(self, "nu", nu)
+        phi, psi, c = (number(n) for n in ("phi", "psi", "c"))
+        if not 0.0 <= phi < 90.0:
+            raise SceneError("material.phi", f"friction angle must be in [0, 90) degrees, got {phi}")
+        if not 0.0 <= psi <= phi:
+            raise SceneError(
+                "material.psi", f"dilatancy angle must be in [0, phi] = [0, {phi}] degrees, got {psi}"
+            )
+        if not c >= 0:
+            raise SceneError("material.c", f"cohesion must be >= 0 Pa, got {c}")
+        if self.tension_cutoff is not None:
+            t = number("tension_cutoff")
+            if t < 0:
+                raise SceneError("material.tension_cutoff", f"must be >= 0 Pa, got {t}")
+            apex = self.apex_stress
+            if apex is not None and t > apex * (1 + 1e-12):
+                # Above the apex the cut-off could never act; reject it rather
+                # than silently ignore a value the user believes matters.
+                raise SceneError(
+                    "material.tension_cutoff",
+                    f"must not exceed the Mohr-Coulomb apex c cot(phi) = {apex} Pa, got {t}",
+                )
+
+    @property
+    def shear_modulus(self) -> float:
+        """G = mu_Lame = E / (2 (1 + nu))."""
+        return lame_parameters(self.E, self.nu)[1]
+
+    @property
+    def lame_mu(self) -> float:
+        return self.shear_modulus
+
+    @property
+    def lame_lambda(self) -> float:
+        """lambda = E nu / ((1 + nu)(1 - 2 nu))."""
+        return lame_parameters(self.E, self.nu)[0]
+
+    @property
+    def bulk_modulus(self) -> float:
+        """K = E / (3 (1 - 2 nu))."""
+        return self.E / (3.0 * (1.0 - 2.0 * self.nu))
+
+    @property
+    def apex_stress(self) -> float | None:
+        """Hydrostatic stress of the apex, c cot(phi); None for phi = 0."""
+        if self.phi == 0.0:
+            return None
+        phi = math.radians(self.phi)
+        return self.c * math.cos(phi) / math.sin(phi)
+
+
+class ReturnResult(NamedTuple):
+    """Outcome of a return map at N points.
+
+    stress : (N, 4) returned stress.
+    yielded : (N,) bool, True where the trial stress was not admissible.
+    plastic_strain : (N, 4) plastic strain increment ``D^-1 (trial - stress)``
+        (tensor shear).
+    equivalent_plastic_strain : (N,) increment ``sqrt(2/3 e:e)`` of the full
+        3-D plastic strain increment tensor e (volumetric part included, so a
+        dilatant flow counts its dilation too).
+    region : (N,) int8, one of ELASTIC, PLANE, EDGE_COMPRESSION,
+        EDGE_EXTENSION, APEX, TENSION_CUTOFF.
+    """
+
+    stress: np.ndarray
+    yielded: np.ndarray
+    plastic_strain: np.ndarray
+    equivalent_plastic_strain: np.ndarray
+    region: np.ndarray
+
+
+def principal_stresses(stress) -> np.ndarray:
+    """(N, 3) principal stresses sorted s1 >= s2 >= s3 (zz included)."""
+    s = _as_states(stress)
+    m = 0.5 * (s[:, 0] + s[:, 1])
+    dx = 0.5 * (s[:, 0] - s[:, 1])
+    r = np.sqrt(dx * dx + s[:, 3] * s[:, 3])
+    p, q, z = m + r, m - r, s[:, 2]
+    out = np.empty((s.shape[0], 3))
+    np.maximum(p, z, out=out[:, 0])
+    np.maximum(q, np.minimum(p, z), out=out[:, 1])
+    np.minimum(q, z, out=out[:, 2])
+    return out
+
+
+def yield_function(stress, material: MohrCoulomb) -> np.ndarray:
+    """(N,) Mohr-Coulomb yield function f (Pa); admissible where f <= 0."""
+    k = _constants(material)
+    ps = principal_stresses(stress)
+    return (ps[:, 0] - ps[:, 2]) + (ps[:, 0] + ps[:, 2]) * k.sphi - k.kc
+
+
+class _Constants(NamedTuple):
+    sphi: float
+    spsi: float
+    kc: float  # 2 c cos(phi)
+    lam: float
+    two_g: float
+    inv_a: float  # 1 / (a . D b), main plane
+    db: tuple  # D b, main plane, in sorted principal order
+    inv_ab_c: float  # 1 / (A + B), edge s1 = s2
+    inv_ab_e: float  # 1 / (A + B'), edge s2 = s3
+    apex: float | None
+    cutoff: float | None
+    D: np.ndarray
+    C: np.ndarray
+    jac: np.ndarray  # (5, 3, 3, 3): region, case, then J in (p, q, z) order
+
+
+# For each case (where zz sits among the in-plane eigenvalues p >= q), the
+# (p, q, z) index of sorted principal k.  Case 0: z >= p; 1: q <= z < p;
+# 2: z < q.
+_SORTED_FROM_PQZ = ((2, 0, 1), (0, 2, 1), (0, 1, 2))
+
+
+@lru_cache(maxsize=64)
+def _constants(mat: MohrCoulomb) -> _Constants:
+    sphi = math.sin(math.radians(mat.phi))
+    spsi = math.sin(math.radians(mat.psi))
+    kc = 2.0 * mat.c * math.cos(math.radians(mat.phi))
+    lam, G = mat.lame_lambda, mat.shear_modulus
+    two_g = 2.0 * G
+
+    def d_principal(v):
+        v = np.asarray(v, dtype=float)
+        return lam * v.sum() + two_g * v
+
+    # Gradients of the three planes met in the sextant s1 >= s2 >= s3 and its
+    # neighbours: main (s1, s3), "compression" neighbour (s2, s3) and
+    # "extension" neighbour (s1, s2); a for f, b for g.
+    a_main = np.array([1 + sphi, 0.0, -(1 - sphi)])
+    b_main = np.array([1 + spsi, 0.0, -(1 - spsi)])
+    a_c, b_c = a_main[[1, 0, 2]], b_main[[1, 0, 2]]
+    a_e, b_e = a_main[[0, 2, 1]], b_main[[0, 2, 1]]
+    A = a_main @ d_principal(b_main)  # = 4 lam sphi spsi + 4 G (1 + sphi spsi) > 0
+    Bc = a_main @ d_principal(b_c)
+    Be = a_main @ d_principal(b_e)
+    # Never zero, so no guard is needed (Tresca and phi -> 90 included):
+    # A + Bc = 8 K sphi spsi + 2 G (3 - sphi - spsi + sphi spsi / 3) > 0,
+    # A + Be = 8 K sphi spsi + 2 G (3 + sphi + spsi + sphi spsi / 3) > 0.
+    db = d_principal(b_main)
+
+    eye = np.eye(3)
+    j_plane = eye - np.outer(db, a_main) / A
+    # On an edge the two multipliers enter the stress only through their sum,
+    # whose driving force is f_main + f_neighbour.
+    j_edge_c = eye - np.outer(d_principal(b_main + b_c), a_main + a_c) / (2 * (A + Bc))
+    j_edge_e = eye - np.outer(d_principal(b_main + b_e), a_main + a_e) / (2 * (A + Be))
+    # The two rows of the equal pair agree analytically; average them so the
+    # equality is exact in floating point, as it is in the returned stress.
+    j_edge_c[[0, 1]] = 0.5 * (j_edge_c[0] + j_edge_c[1])
+    j_edge_e[[1, 2]] = 0.5 * (j_edge_e[1] + j_edge_e[2])
+    sorted_jac = [eye, j_plane, j_edge_c, j_edge_e, np.zeros((3, 3))]
+    jac = np.zeros((5, 3, 3, 3))
+    for region, js in enumerate(sorted_jac):
+        for case, perm in enumerate(_SORTED_FROM_PQZ):
+            jac[region, case][np.ix_(perm, perm)] = js
+
+    return _Constants(
+        sphi=sphi,
+        spsi=spsi,
+        kc=kc,
+        lam=lam,
+        two_g=two_g,
+        inv_a=1.0 / A,
+        db=tuple(float(x) for x in db),
+        inv_ab_c=1.0 / (A + Bc),
+        inv_ab_e=1.0 / (A + Be),
+        apex=mat.apex_stress,
+        cutoff=mat.tension_cutoff,
+        D=elastic_stiffness(mat.E, mat.nu),
+        C=elastic_compliance(mat.E, mat.nu),
+        jac=jac,
+    )
+
+
+def _return_sorted(s1, s2, s3, f, k: _Constants):
+    """Return sorted trial principal stresses with f > 0 to the yield surface.
+
+    Returns (r1, r2, r3, region); the r arrays are new and sorted.
+    """
+    db1, db2, db3 = k.db
+    dg = f * k.inv_a
+    r1 = s1 - dg * db1
+    r2 = s2 - dg * db2
+    r3 = s3 - dg * db3
+    region = np.full(s1.shape, PLANE, dtype=np.int8)
+
+    bad = np.flatnonzero((r1 < r2) | (r2 < r3))
+    if bad.size == 0:
+        return r1, r2, r3, region
+
+    t1, t2, t3, ft = s1[bad], s2[bad], s3[bad], f[bad]
+    sphi, spsi, lam, two_g, kc = k.sphi, k.spsi, k.lam, k.two_g, k.kc
+    to_comp = (1 - spsi) * (t1 - t2) <= (1 + spsi) * (t2 - t3)
+
+    # Edge s1 = s2: sum of multipliers g = (f_main + f_23) / (A + B); the
+    # plastic strain is (g (1 + spsi) split over 1, 2 ; -g (1 - spsi)), so
+    # the stress moves by lam 2 spsi g plus 2G times that strain.
+    f23 = (t2 - t3) + (t2 + t3) * sphi - kc
+    g = (ft + f23) * k.inv_ab_c
+    shift = 2.0 * lam * spsi * g
+    u12 = 0.5 * (t1 + t2) - shift - 0.5 * two_g * (1 + spsi) * g
+    u3c = t3 - shift + two_g * (1 - spsi) * g
+
+    # Edge s2 = s3: neighbour plane (s1, s2).
+    f12 = (t1 - t2) + (t1 + t2) * sphi - kc
+    g = (ft + f12) * k.inv_ab_e
+    shift = 2.0 * lam * spsi * g
+    u1e = t1 - shift - two_g * (1 + spsi) * g
+    u23 = 0.5 * (t2 + t3) - shift + 0.5 * two_g * (1 - spsi) * g
+
+    e1 = np.where(to_comp, u12, u1e)
+    e2 = np.where(to_comp, u12, u23)
+    e3 = np.where(to_comp, u3c, u23)
+    reg = np.where(to_comp, EDGE_COMPRESSION, EDGE_EXTENSION).astype(np.int8)
+    if k.apex is not None:
+        beyond = (e1 < e2) | (e2 < e3)
+        e1[beyond] = e2[beyond] = e3[beyond] = k.apex
+        reg[beyond] = APEX
+    r1[bad], r2[bad], r3[bad], region[bad] = e1, e2, e3, reg
+    return r1, r2, r3, region
+
+
+class _Solution(NamedTuple):
+    """What the tangent needs besides the stress (on the non-elastic subset)."""
+
+    idx: np.ndarray  # indices of the non-elastic points
+    region: np.ndarray  # (M,) int8 Mohr-Coulomb region, before any cut-off
+    case: np.ndarray  # (M,) int8, see _SORTED_FROM_PQZ
+    clipped: np.ndarray | None  # (M, 3) bool in (p, q, z) order, or None
+    gap_ratio: np.ndarray  # (M,) (sig_p - sig_q) / (p - q), or nan at p ~ q
+    c2: np.ndarray
+    s2: np.ndarray
+
+
+def _in_plane_radius(sxx, syy, sxy):
+    """Mean and radius of the in-plane Mohr circle: p, q = m +- r."""
+    m = 0.5 * (sxx + syy)
+    dx = 0.5 * (sxx - syy)
+    # sqrt of squares rather than hypot: 6x faster, and stresses in Pa are
+    # nowhere near the 1e154 where the squares would overflow.
+    r = np.sqrt(dx * dx + sxy * sxy)
+    return m, r
+
+
+def _solve(trial: np.ndarray, mat: MohrCoulomb):
+    """Return map on the (N, 4) trial states.
+
+    Returns (stress, region, idx, trial_sub, details): idx are the
+    non-elastic points, trial_sub = trial[idx], and details() builds what
+    the tangent needs on that subset (None when every point is elastic).
+    """
+    k = _constants(mat)
+    szz = trial[:, 2]
+    m, r = _in_plane_radius(trial[:, 0], trial[:, 1], trial[:, 3])
+    p = m + r
+    q = np.subtract(m, r, out=m)
+    s1 = np.maximum(p, szz)
+    s3 = np.minimum(q, szz)
+    f = s1 - s3
+    f += (s1 + s3) * k.sphi
+    f -= k.kc
+    active = f > 0.0
+    if k.cutoff is not None:
+        active |= s1 > k.cutoff
+    idx = np.flatnonzero(active)
+
+    stress = trial.copy()
+    region = np.zeros(trial.shape[0], dtype=np.int8)
+    if idx.size == 0:
+        return stress, region, idx, trial[idx], None
+
+    # One gather of the active rows; recomputing the principal values there
+    # is cheaper than gathering each intermediate array.
+    sub = trial[idx]
+    sxx, syy, Z, sxy = sub[:, 0], sub[:, 1], sub[:, 2], sub[:, 3]
+    M, R = _in_plane_radius(sxx, syy, sxy)
+    P = M + R
+    Q = M - R
+    S1 = np.maximum(P, Z)
+    S3 = np.minimum(Q, Z)
+    S2 = np.maximum(Q, np.minimum(P, Z))
+    F = f[idx]
+    hi = Z >= P
+    lo = Z < Q
+    if k.cutoff is None:
+        r1, r2, r3, reg = _return_sorted(S1, S2, S3, F, k)
+    else:
+        r1, r2, r3 = S1.copy(), S2.copy(), S3.copy()
+        reg = np.zeros(idx.size, dtype=np.int8)
+        mc = np.flatnonzero(F > 0.0)
+        r1[mc], r2[mc], r3[mc], reg[mc] = _return_sorted(S1[mc], S2[mc], S3[mc], F[mc], k)
+    # Back from sorted to (p, q, z) order; ties are harmless because the
+    # return gives equal values for equal trial values.
+    sp = np.where(hi, r2, r1)
+    sq = np.where(lo, r2, r3)
+    sz = np.where(hi, r1, np.where(lo, r3, r2))
+    clipped = None
+    base_region = reg
+    if k.cutoff is not None:
+        base_region = reg.copy()
+        clipped = np.stack([sp > k.cutoff, sq > k.cutoff, sz > k.cutoff], axis=1)
+        np.minimum(sp, k.cutoff, out=sp)
+        np.minimum(sq, k.cutoff, out=sq)
+        np.minimum(sz, k.cutoff, out=sz)
+        reg[clipped.any(axis=1)] = TENSION_CUTOFF
+
+    # Rebuild the in-plane block with the trial eigenvectors:
+    # sigma = m I + r [[cos 2t, sin 2t], [sin 2t, -cos 2t]], where
+    # (cos 2t, sin 2t) = ((sxx - syy)/2, sxy) / r; for r = 0 any t will do.
+    zero = R == 0.0
+    inv_r = 1.0 / np.where(zero, 1.0, R)
+    inv_r[zero] = 0.0
+    c2 = (sxx - syy) * (0.5 * inv_r)
+    c2[zero] = 1.0
+    s2 = sxy * inv_r
+    ms = 0.5 * (sp + sq)
+    rs = 0.5 * (sp - sq)
+    out = np.empty_like(sub)
+    rc = rs * c2
+    np.add(ms, rc, out=out[:, 0])
+    np.subtract(ms, rc, out=out[:, 1])
+    out[:, 2] = sz
+    np.multiply(rs, s2, out=out[:, 3])
+    stress[idx] = out
+    region[idx] = reg
+
+    def details():
+        case = np.where(hi, 0, np.where(lo, 2, 1)).astype(np.int8)
+        scale = np.maximum(np.abs(S1), np.abs(S3))
+        ratio = rs * inv_r
+        ratio[R <= _SPIN_GAP * scale] = np.nan
+        return _Solution(idx, base_region, case, clipped, ratio, c2, s2)
+
+    return stress, region, idx, sub, details
+
+
+def return_map(trial_stress, material: MohrCoulomb) -> ReturnResult:
+    """Return (N, 4) trial stresses to the Mohr-Coulomb yield surface.
+
+    See the module docstring for the algorithm and conventions.  Points with
+    ``f(trial) <= 0`` (and below the tension cut-off) are returned unchanged.
+    """
+    trial = _as_states(trial_stress, "trial_stress")
+    stress, region, idx, sub, _ = _solve(trial, material)
+    yielded = region != ELASTIC
+    plastic = np.zeros_like(trial)
+    eq = np.zeros(trial.shape[0])
+    if idx.size:
+        ep = sub
+        ep -= stress[idx]
+        ep = ep @ _constants(material).C.T
+        plastic[idx] = ep
+        sq = ep * ep
+        sq[:, 3] *= 2.0  # tensor shear counts twice in e:e
+        eq[idx] = np.sqrt((2.0 / 3.0) * sq.sum(axis=1))
+    return ReturnResult(stress, yielded, plastic, eq, region)
+
+
+def consistent_tangent(trial_stress, material: MohrCoulomb) -> np.ndarray:
+    """(N, 4, 4) consistent tangent d(stress)/d(strain increment).
+
+    ``C = dR/d(trial) @ D`` for the return map R.  In principal space the
+    return is affine on each region, so its Jacobian J is a constant 3x3 per
+    region; the in-plane eigenvector rotation adds the spin term
+    ``(sig_p - sig_q)/(p - q)`` on the in-plane shear of the eigenframe.  Where
+    ``p`` and ``q`` (the in-plane trial principal stresses) coincide, the
+    spin term takes its limit ``J_pp - J_pq``.  Acts on tensor-shear
+    4-vectors like D: ``d_stress = d_strain @ C[n].T``.
+    """
+    trial = _as_states(trial_stress, "trial_stress")
+    k = _constants(material)
+    n = trial.shape[0]
+    tangent = np.broadcast_to(k.D, (n, 4, 4)).copy()
+    *_, details = _solve(trial, material)
+    if details is None:
+        return tangent
+    sol = details()
+    M = sol.idx.size
+    # Principal Jacobian in (p, q, z) order, bordered by the spin term so
+    # that one product chain gives the whole of dR/dtrial.
+    J = np.zeros((M, 4, 4))
+    J[:, :3, :3] = k.jac[sol.region, sol.case]
+    if sol.clipped is not None:
+        J[:, :3, :3][sol.clipped] = 0.0
+    ratio = sol.gap_ratio
+    limit = np.isnan(ratio)
+    ratio[limit] = J[limit, 0, 0] - J[limit, 0, 1]
+    J[:, 3, 3] = 2.0 * ratio
+
+    c2, s2 = sol.c2, sol.s2
+    # Rows: e_p e_p, e_q e_q, zz, sym(e_p e_q) as 4-vectors, e_p and e_q the
+    # trial in-plane eigenvectors.  The first three are the eigenprojectors;
+    # the last carries the in-plane shear of the eigenframe.
+    basis = np.zeros((M, 4, 4))
+    basis[:, 0, 0] = basis[:, 1, 1] = 0.5 * (1 + c2)
+    basis[:, 0, 1] = basis[:, 1, 0] = 0.5 * (1 - c2)
+    basis[:, 0, 3] = 0.5 * s2
+    basis[:, 1, 3] = -0.5 * s2
+    basis[:, 2, 2] = 1.0
+    basis[:, 3, 0] = -0.5 * s2
+    basis[:, 3, 1] = 0.5 * s2
+    basis[:, 3, 3] = 0.5 * c2
+    # dR/dtrial = sum_ij J_ij B_i (x) (W B_j): the W-weighted contraction
+    # picks the eigenframe components of the trial increment.
+    dR = np.matmul(basis.transpose(0, 2, 1), np.matmul(J, basis * _W))
+    tangent[sol.idx] = (dR.reshape(-1, 4) @ k.D).reshape(M, 4, 4)
+    return tangent
+
+
+def update_stress(stress_old, strain_increment, material: MohrCoulomb) -> ReturnResult:
+    """Elastic predictor ``stress_old + d_strain @ D.T`` then :func:`return_map`."""
+    stress_old = _as_states(stress_old, "stress_old")
+    de = _as_states(strain_increment, "strain_increment")
+    D = _constants(material).D
+    return return_map(stress_old + de @ D.T, material)
