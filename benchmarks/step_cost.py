@@ -36,7 +36,7 @@ from petsc4py import PETSc
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 from hopper_fenicsx import load_scene, run_scene  # noqa: E402
-from hopper_fenicsx.numerics.solver import direct_lu  # noqa: E402
+from hopper_fenicsx.numerics.linear import direct_lu  # noqa: E402
 
 
 def timed(comm, action, repeats: int = 5) -> float:

@@ -249,17 +249,18 @@ def test_solvers_in_one_process_do_not_share_options():
     direct solver made next in the same process solves with LU alone."""
     from petsc4py import PETSc
     from hopper_fenicsx.model.problem import Problem
-    from hopper_fenicsx.numerics.solver import StepSolver
+    from hopper_fenicsx.numerics.step import StepSolver
     before = set(PETSc.Options().getAll())
     scene = load_scene("fill", ["solver.jacobian=frozen", "solver.linear=krylov",
                                 "solver.petsc='-ksp_gmres_restart 7'"])
-    first = StepSolver(Problem(scene), force_scale=1.0)
+    first = StepSolver(Problem(scene), scene.solver, force_scale=1.0)
     assert first.snes.getKSP().getType() == "gmres"
     first_prefix = first.options.prefix
     first.destroy()
     assert not [k for k in PETSc.Options().getAll() if k.startswith(first_prefix)]
     assert set(PETSc.Options().getAll()) == before
-    second = StepSolver(Problem(load_scene("fill")), force_scale=1.0)
+    fill = load_scene("fill")
+    second = StepSolver(Problem(fill), fill.solver, force_scale=1.0)
     try:
         assert second.options.prefix != first_prefix
         assert second.snes.getKSP().getType() == "preonly"

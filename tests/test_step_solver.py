@@ -10,7 +10,8 @@ from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.outputs.io import read_csv
 from hopper_fenicsx.scene.spec import SolverSpec, TimeSpec
-from hopper_fenicsx.numerics.solver import StepSolver, TimeStepper
+from hopper_fenicsx.numerics.step import StepSolver
+from hopper_fenicsx.numerics.time_stepping import TimeStepper
 
 COARSE = ["geometry.mesh_size=0.1", "output.times=[]", "output.xdmf=false",
           "output.figures=false"]

@@ -5,7 +5,7 @@ scene's field that decides it."""
 from __future__ import annotations
 
 from hopper_fenicsx.outputs import io
-from hopper_fenicsx.numerics import solver
+from hopper_fenicsx.numerics import options as solver_options
 from hopper_fenicsx.model.problem import Problem
 
 
@@ -43,7 +43,7 @@ def describe(problem, preceding: str | None = None) -> str:
         lines.append(f"  {b.name}: kind {scene.boundaries[b.name].kind}, built as "
                      f"{type(b).__name__}; {state}")
     lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in io.output_files(problem))]
-    lines += ["", "solver:", *(f"  {line}" for line in solver.describe(problem))]
+    lines += ["", "solver:", *(f"  {line}" for line in solver_options.describe(problem, problem.scene.solver))]
     footprint = problem.footprint()
     lines += ["", f"footprint: {footprint['terms']} terms, residual {footprint['residual_nodes']} "
               f"and Jacobian {footprint['jacobian_nodes']} UFL nodes, "

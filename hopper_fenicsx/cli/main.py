@@ -15,7 +15,7 @@ from mpi4py import MPI
 
 from hopper_fenicsx.cli.launcher import FORWARDED, LAUNCHED
 from hopper_fenicsx.errors import SceneError, SolverError
-from hopper_fenicsx.numerics.solver import Interrupted
+from hopper_fenicsx.numerics.time_stepping import Interrupted
 from hopper_fenicsx.run import runner
 from hopper_fenicsx.scene.spec import Scene, builtin_scenes, load_scene
 

@@ -26,7 +26,8 @@ from hopper_fenicsx.outputs.progress import Progress
 from hopper_fenicsx.outputs import checkpoint
 from hopper_fenicsx.outputs import known_errors
 from hopper_fenicsx.outputs import time_error
-from hopper_fenicsx.numerics.solver import Interrupted, check_petsc_options, line_search_for, simulate
+from hopper_fenicsx.numerics.options import check_petsc_options, line_search_for
+from hopper_fenicsx.numerics.time_stepping import Interrupted, simulate
 
 
 @dataclass
@@ -210,7 +211,7 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
     output as DIRECTORY.failed) if a step does not converge. `resume`: continue from the
     checkpoint of DIRECTORY.partial (a killed or interrupted run) or of DIRECTORY (a
     finished one, extended to this scene's t_end). `stop_requested()`: collective, a
-    signal number once the run should stop after the current step (solver.Interrupted).
+    signal number once the run should stop after the current step (time_stepping.Interrupted).
     `prune`: leave out what the scene does not need (pruning.py; run.py --no-prune: False).
     """
     mesh_file = validate(scene, comm)
@@ -402,7 +403,7 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         # The BLAS that PETSc and MUMPS run on here (the factorisations' speed: OpenBLAS is
         # 2.5-4x faster than the reference BLAS at 2e5 dofs and above).
         "blas": blas.in_use(),
-        "line_search": line_search_for(problem),
+        "line_search": line_search_for(problem.scene.solver, problem),
         # Of the converged steps that iterated: the share whose last iteration contracted
         # the residual by 100 or more (Newton's quadratic end game).
         "fast_final_contraction_fraction": _fast_fraction(converged),

@@ -1,0 +1,108 @@
+"""The linear algebra under the step solver: the project's LU (MUMPS and its controls), the
+algebraic multigrid choice and its near-nullspace (the rigid-body modes), a count of the
+numeric factorisations PETSc makes, and the matrix-free Jacobian action that GMRES applies
+with `solver.linear = "krylov"`."""
+from __future__ import annotations
+
+import dolfinx.fem.petsc
+import numpy as np
+from petsc4py import PETSc
+
+from hopper_fenicsx.platform import compat
+
+# MUMPS's integer controls for every LU of the project (the step solver's, the tie
+# predictor's, the benchmarks' floor). ICNTL(8) = 0: no row and column scaling before the
+# factorisation; the rows are already of one scale (measurements: docs/solver-notes.md).
+MUMPS_ICNTL = {8: 0}
+
+
+def direct_lu(pc) -> None:
+    """Make `pc` (its operators set) the project's LU: MUMPS with MUMPS_ICNTL, for a KSP
+    outside the step solver's options database (the tie predictor, the benchmarks)."""
+    pc.setType("lu")
+    pc.setFactorSolverType("mumps")
+    pc.setFactorSetUpSolverType()
+    factor = pc.getFactorMatrix()
+    for key, value in MUMPS_ICNTL.items():
+        factor.setMumpsIcntl(key, value)
+
+
+
+class _FactorisationCounter:
+    """Numeric LU/Cholesky factorisations, as PETSc's own log counts them."""
+
+    def __init__(self):
+        PETSc.Log.begin()
+        self.events = [PETSc.Log.Event(name) for name in ("MatLUFactorNum", "MatCholFctrNum")]
+        self._base = self._total()
+
+    def _total(self) -> int:
+        return sum(int(e.getPerfInfo()["count"]) for e in self.events)
+
+    def count(self) -> int:
+        """Factorisations since this counter was made (an earlier solver's do not count)."""
+        return self._total() - self._base
+
+
+def amg_preconditioner() -> str:
+    """The algebraic multigrid `solver.linear = "amg"` uses: "ml" where PETSc was built
+    with Trilinos ML, else PETSc's own "gamg"."""
+    return "ml" if PETSc.Sys.hasExternalPackage("ml") else "gamg"
+
+
+def rigid_body_modes(V) -> PETSc.NullSpace:
+    """The plane rigid motions (two translations, the rotation about the origin) as
+    orthonormal vectors of V: what an elasticity-like operator's smallest eigenvectors look
+    like, which algebraic multigrid needs to build its coarse spaces."""
+    index_map, bs = V.dofmap.index_map, V.dofmap.index_map_bs
+    owned = index_map.size_local
+    x = V.tabulate_dof_coordinates()[:owned]
+    modes = []
+    for k in range(3):
+        values = np.zeros((owned, bs))
+        if k < 2:
+            values[:, k] = 1.0
+        else:
+            values[:, 0], values[:, 1] = -x[:, 1], x[:, 0]
+        vec = PETSc.Vec().createMPI((owned * bs, PETSc.DECIDE), bsize=bs,
+                                    comm=V.mesh.comm)
+        vec.array[:] = values.ravel()  # a copy: the vector owns its memory
+        modes.append(vec)
+    # Gram-Schmidt: NullSpace wants orthonormal vectors
+    for i, vec in enumerate(modes):
+        for other in modes[:i]:
+            vec.axpy(-vec.dot(other), other)
+        vec.normalize()
+    space = PETSc.NullSpace().create(vectors=modes, comm=V.mesh.comm)
+    for vec in modes:
+        vec.destroy()
+    return space
+
+
+class JacobianAction:
+    """The current iterate's Jacobian as a matrix-free PETSc operator (a python Mat context).
+
+    y = J x is assembled from the linearised form's action, at a vector assembly's cost and
+    without a matrix: the Krylov iterations of `solver.linear = "krylov"` apply the exact
+    Jacobian while the preconditioner keeps the step's frozen factorisation. Dirichlet dofs
+    act as identity rows and columns, as in the assembled matrix.
+    """
+
+    def __init__(self, problem):
+        self.direction = dolfinx.fem.Function(problem.ctx.V)
+        self.form = problem.jacobian_action_form(self.direction)
+        owned = [bc.dof_indices() for bc in problem.bcs]
+        self.fixed = np.unique(np.concatenate(
+            [dofs[:first_ghost] for dofs, first_ghost in owned] or [np.zeros(0, np.int32)]))
+
+    def mult(self, mat, x, y):
+        direction = compat.petsc_vec(self.direction)
+        x.copy(direction)
+        direction.array_w[self.fixed] = 0.0
+        self.direction.x.scatter_forward()
+        with y.localForm() as local:
+            local.set(0.0)
+        dolfinx.fem.petsc.assemble_vector(y, self.form)
+        y.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        y.array_w[self.fixed] = x.array_r[self.fixed]
+
