@@ -53,7 +53,7 @@ def test_solver_bookkeeping(filled):
     history = read_csv(result.directory / "history.csv")
     assert result.summary["jacobian_mode"] == "refresh"
     # The first step starts from rest on unloaded walls: it goes by continuation, with one
-    # more assembly for the friction's elastic predictor (solver.StepSolver).
+    # more assembly for the friction's elastic predictor (step.StepSolver).
     assert history[0]["continuation"] == 1 and history[0]["iterations"] > 5
     assert history[0]["jacobian_assemblies"] == history[0]["iterations"] + 1
     for h in history:

@@ -44,7 +44,7 @@ def pressures(directory):
 def assert_same_run(directory, reference, anywhere=False):
     """The same wall pressures and steps. A run resumed from a checkpoint of the regular
     ones (output times, checkpoint_every) takes the uninterrupted run's path: that run also
-    drops its kept Jacobian there (solver.simulate), so to rounding. One `anywhere`, from a
+    drops its kept Jacobian there (time_stepping.simulate), so to rounding. One `anywhere`, from a
     checkpoint a signal asked for at any step, restarts the matrix the other kept: the same
     steps and the same answer to the solver's tolerance (solver.atol of the weight: 0.42
     atol of the largest pressure apart, measured at atol 1e-5)."""

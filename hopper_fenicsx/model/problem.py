@@ -1,7 +1,7 @@
 """The set-up pipeline of a run: mesh -> spaces and fields -> boundaries -> named terms -> forms.
 
 `Problem` holds everything a time step needs and nothing about how the steps are driven
-(that is `solver.py`) or written (that is `io.py`).
+(that is `numerics/`) or written (that is `io.py`).
 """
 from __future__ import annotations
 
@@ -185,7 +185,7 @@ class Problem:
         if scene.loading.quasi_static and self.plan.keeps("step_viscosity"):
             self.v_predicted = dolfinx.fem.Function(V)
         self.stress_n = dolfinx.fem.Function(Q, name="stress_history")
-        # The solver's continuation retry (solver.StepSolver.solve_with_continuation).
+        # The solver's continuation retry (step.StepSolver.solve_with_continuation).
         self.continuation_viscosity = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
         self.ctx = forms.FormContext(
             mesh=self.mesh, facet_tags=self.facet_tags, boundary_ids=boundary_ids,
