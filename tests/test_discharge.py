@@ -189,3 +189,15 @@ def test_absurd_step_fails_cleanly(tmp_path, run_cli, comm):
     rows = read_csv(failed / "wall_pressure.csv")  # the filled state, readable
     assert {r["time"] for r in rows} == {0.0} and len(rows) > 50
     assert (failed / "fields.xdmf").exists() and (failed / "fields" / "fields.h5").exists()
+
+
+def test_the_folder_holds_what_explain_lists(discharged):
+    """--explain's outputs (run_folder.files) are what the run left, file by file."""
+    from hopper_fenicsx.outputs.run_folder import files
+    _, result, _, _ = discharged
+    listed = dict(files(result.problem))
+    made = {p.name for p in result.directory.iterdir() if not p.name.startswith(".")}
+    expected = {name.rstrip("/") for name in listed} | {"fields"}  # fields/: the XDMF's data
+    assert made == expected
+    figures = {p.name for p in (result.directory / "figures").iterdir()}
+    assert figures == set(listed["figures/"].split(", "))

@@ -24,6 +24,18 @@ def filled(shared_dir, comm):
     return scene, result, rows
 
 
+def test_the_folder_holds_what_explain_lists(filled):
+    """--explain's outputs (run_folder.files) are what the run left, file by file: the fill
+    is quasi-static (no Figs. 3-4) with a design report."""
+    from hopper_fenicsx.outputs.run_folder import files
+    _, result, _ = filled
+    listed = dict(files(result.problem))
+    made = {p.name for p in result.directory.iterdir() if not p.name.startswith(".")}
+    assert made == {name.rstrip("/") for name in listed} | {"fields"}
+    figures = {p.name for p in (result.directory / "figures").iterdir()}
+    assert figures == set(listed["figures/"].split(", "))
+
+
 def stations(rows, wall, t):
     sel = [r for r in rows if r["wall"] == wall and abs(r["time"] - t) < 1e-9]
     return {k: np.array([r[k] for r in sel]) for k in ("x", "y", "s", "p_n", "tau", "v_n",

@@ -4,9 +4,9 @@ history, its outputs, its solver pieces), and every omission off `pruning.plan` 
 scene's field that decides it."""
 from __future__ import annotations
 
-from hopper_fenicsx.outputs import io
-from hopper_fenicsx.numerics import options as solver_options
 from hopper_fenicsx.model.problem import Problem
+from hopper_fenicsx.numerics import options as solver_options
+from hopper_fenicsx.outputs import run_folder
 
 
 def _where(function, problem) -> str:
@@ -42,7 +42,7 @@ def describe(problem, preceding: str | None = None) -> str:
         state = ", ".join(b.state()) or "no history"
         lines.append(f"  {b.name}: kind {scene.boundaries[b.name].kind}, built as "
                      f"{type(b).__name__}; {state}")
-    lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in io.output_files(problem))]
+    lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in run_folder.files(problem))]
     lines += ["", "solver:", *(f"  {line}" for line in solver_options.describe(problem, problem.scene.solver))]
     footprint = problem.footprint()
     lines += ["", f"footprint: {footprint['terms']} terms, residual {footprint['residual_nodes']} "

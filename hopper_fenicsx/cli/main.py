@@ -16,7 +16,7 @@ from mpi4py import MPI
 from hopper_fenicsx.cli.launcher import FORWARDED, LAUNCHED
 from hopper_fenicsx.errors import SceneError, SolverError
 from hopper_fenicsx.numerics.time_stepping import Interrupted
-from hopper_fenicsx.run import runner
+from hopper_fenicsx.run import drive, runner
 from hopper_fenicsx.scene.spec import Scene, builtin_scenes, load_scene
 
 
@@ -66,7 +66,7 @@ def _explain(scene: Scene, comm, prune: bool) -> int:
     not solved; nothing is written."""
     from hopper_fenicsx.cli.explain import explain
     mesh_file = runner.validate(scene, comm)
-    preceding = runner.preceding_scene(scene)
+    preceding = drive.preceding_scene(scene)
     try:
         text = explain(scene, comm, mesh_file, prune, preceding.name if preceding else None)
     finally:

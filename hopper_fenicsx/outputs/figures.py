@@ -320,6 +320,81 @@ def plot_discharge_figures(directory: Path, wall_rows: list[dict], history_rows:
     return paths
 
 
+def planned_figures(scene, walls: list[str]) -> list[str]:
+    """The figures a run of `scene` with these walls writes (write_run_figures)."""
+    if not scene.output.figures:
+        return []
+    names = ["wall_pressure.png"] if walls else []
+    if not scene.loading.quasi_static:
+        names += [name for wall, name in (("bin_wall", "fig3_bin_wall.png"),
+                                          ("hopper_wall", "fig4_hopper_wall.png"))
+                  if wall in walls] + ["discharge_rate.png"]
+    return names
+
+
+def write_run_figures(directory: Path, wall_rows: list[dict], history_rows: list[dict],
+                      scene) -> None:
+    """figures/ of a run: wall_pressure.png, and a dynamic scene's Figs. 3-4 and rates."""
+    plot_wall_pressure(Path(directory) / "wall_pressure.png", wall_rows, scene)
+    if not scene.loading.quasi_static:
+        plot_discharge_figures(directory, wall_rows, history_rows, scene)
+
+
+def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
+    """Normal pressure and wall shear against height on each wall; Janssen on the bin wall."""
+    plt = _plt()
+    walls = [w for w in ("bin_wall", "hopper_wall") if any(r["wall"] == w for r in rows)]
+    walls += sorted({r["wall"] for r in rows} - set(walls))
+    if not walls:
+        return
+    times = sorted({r["time"] for r in rows})
+    fig, axes = plt.subplots(1, len(walls), figsize=(5.2 * len(walls), 5.5), squeeze=False)
+    # A colour a time (eight output times in shades of one hue could not be told apart),
+    # a marker a quantity: dots p_n, crosses tau.
+    colours = plt.cm.viridis(np.linspace(0.0, 0.85, len(times)))
+    for ax, wall in zip(axes[0], walls):
+        ax.plot([], [], "k.", label="$p_n$")
+        ax.plot([], [], "kx", ms=4, label=r"$\tau$")
+        for t, colour in zip(times, colours):
+            sel = [r for r in rows if r["wall"] == wall and r["time"] == t]
+            sel.sort(key=lambda r: r["y"])
+            y = np.array([r["y"] for r in sel])
+            label = f"t = {t:g} s" if len(times) > 1 else None
+            ax.plot(np.array([r["p_n_facet"] for r in sel]) / 1e3, y, ".", ms=3,
+                    color=colour, label=label)
+            ax.plot(np.array([r["tau_facet"] for r in sel]) / 1e3, y, "x", ms=3,
+                    color=colour)
+        spec = scene.boundaries.get(wall)
+        if wall == "bin_wall" and getattr(spec, "mu_w", 0) > 0 and not scene.mesh.file:
+            geometry, material = scene.geometry, scene.material
+            y = np.linspace(geometry.transition_y, geometry.top_y, 100)
+            K = material.lateral_pressure_ratio
+            p = references.janssen_pressure(geometry.top_y - y, material.rho,
+                                            scene.loading.gravity, geometry.hydraulic_radius,
+                                            spec.mu_w, K)
+            ax.plot(p / 1e3, y, "k-", lw=1.2, label=f"Janssen, K = {K:.3f}")
+            ax.plot(spec.mu_w * p / 1e3, y, "k--", lw=1.0, label=r"Janssen $\mu_w p$")
+        ax.set_title(wall.replace("_", " "))
+        xlabel = "wall traction, facet means (kPa)"
+        ax.set_ylabel("height y (m)")
+        ax.grid(alpha=0.3)
+        # The re-entrant bin-hopper corner carries a stress singularity: scale the axis to
+        # the wall's bulk and note the clipped peak instead of letting it flatten the curve.
+        # The note goes in the axis label, where no legend can cover it (one did, in the
+        # hopper's lower right corner).
+        values = np.array([r["p_n_facet"] for r in rows if r["wall"] == wall])
+        high = max(np.percentile(values, 95), 1e-9)
+        if values.max() > 1.5 * high:
+            ax.set_xlim(-0.05 * high / 1e3, 1.5 * high / 1e3)
+            xlabel += f"\ncorner peak {values.max() / 1e3:.0f} kPa, off scale"
+        ax.set_xlabel(xlabel)
+        ax.legend(fontsize=7, loc="best")  # after the limits: "best" of what is shown
+    fig.suptitle(f"{scene.name}: wall pressures")
+    fig.tight_layout()
+    fig.savefig(path, dpi=130)
+    plt.close(fig)
+
+
 # --------------------------------------------------------------------------- studies
 FAMILY_STYLE = {"h": ("tab:blue", "o", "mesh size, P2"), "P1": ("tab:cyan", "v", "mesh size, P1"),
                 "dt": ("tab:orange", "s", "time step"), "rtol": ("tab:green", "^", "rtol"),

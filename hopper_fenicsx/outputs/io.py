@@ -18,7 +18,6 @@ import numpy as np
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.model import forms
 from hopper_fenicsx.errors import SceneError
-from hopper_fenicsx.silo.references import janssen_pressure
 
 WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip",
                 "p_n_facet", "tau_facet"]
@@ -443,33 +442,6 @@ def _station_arc_length(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
     return s_a + tt[k, nearest] * (s_b - s_a)
 
 
-def output_files(problem) -> list[tuple[str, str]]:
-    """The files a run of `problem`'s scene writes, each with what it holds (for
-    run.py --explain): the output contract in one place."""
-    scene, output = problem.scene, problem.scene.output
-    walls = ", ".join(b.name for b in problem.walls) or "none"
-    files = []
-    if output.xdmf:
-        files.append(("fields.xdmf", ", ".join(FieldWriter.field_names(problem))))
-    files += [("wall_pressure.csv", f"walls {walls}: {', '.join(WALL_COLUMNS)}"),
-              ("reactions.csv", f"{', '.join(b.name for b in problem.boundaries)}: "
-               f"{', '.join(REACTION_COLUMNS)}"),
-              ("history.csv", ", ".join(HISTORY_COLUMNS) + (
-                  " (cfl, kinetic_energy empty: no inertia)" if scene.loading.quasi_static
-                  else ""))]
-    if output.residuals:
-        files.append(("residuals.csv", ", ".join(RESIDUAL_COLUMNS)))
-    files += [("summary.json", "counts, times, equilibrium error, terms, what was left out, "
-               "stated errors"), ("scene.toml", "the scene as run"),
-              ("checkpoint.h5", "the committed state, for --resume")]
-    if output.figures:
-        figures = ["wall_pressure.png"]
-        if not scene.loading.quasi_static:
-            figures += ["fig3_bin_wall.png", "fig4_hopper_wall.png", "discharge_rate.png"]
-        files.append(("figures/", ", ".join(figures)))
-    return files
-
-
 def write_csv(path: Path, columns: list[str], rows: list[dict]) -> None:
     with open(path, "w", newline="") as handle:
         writer = csv.DictWriter(handle, fieldnames=columns, extrasaction="ignore")
@@ -505,60 +477,3 @@ def write_history(directory: Path, output, history: list[dict]) -> None:
 
 def write_json(path: Path, data: dict) -> None:
     Path(path).write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
-
-
-def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
-    """Normal pressure and wall shear against height on each wall; Janssen on the bin wall."""
-    import matplotlib
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    walls = [w for w in ("bin_wall", "hopper_wall") if any(r["wall"] == w for r in rows)]
-    walls += sorted({r["wall"] for r in rows} - set(walls))
-    if not walls:
-        return
-    times = sorted({r["time"] for r in rows})
-    fig, axes = plt.subplots(1, len(walls), figsize=(5.2 * len(walls), 5.5), squeeze=False)
-    # A colour a time (eight output times in shades of one hue could not be told apart),
-    # a marker a quantity: dots p_n, crosses tau.
-    colours = plt.cm.viridis(np.linspace(0.0, 0.85, len(times)))
-    for ax, wall in zip(axes[0], walls):
-        ax.plot([], [], "k.", label="$p_n$")
-        ax.plot([], [], "kx", ms=4, label=r"$\tau$")
-        for t, colour in zip(times, colours):
-            sel = [r for r in rows if r["wall"] == wall and r["time"] == t]
-            sel.sort(key=lambda r: r["y"])
-            y = np.array([r["y"] for r in sel])
-            label = f"t = {t:g} s" if len(times) > 1 else None
-            ax.plot(np.array([r["p_n_facet"] for r in sel]) / 1e3, y, ".", ms=3,
-                    color=colour, label=label)
-            ax.plot(np.array([r["tau_facet"] for r in sel]) / 1e3, y, "x", ms=3,
-                    color=colour)
-        spec = scene.boundaries.get(wall)
-        if wall == "bin_wall" and getattr(spec, "mu_w", 0) > 0 and not scene.mesh.file:
-            geometry, material = scene.geometry, scene.material
-            y = np.linspace(geometry.transition_y, geometry.top_y, 100)
-            K = material.lateral_pressure_ratio
-            p = janssen_pressure(geometry.top_y - y, material.rho, scene.loading.gravity,
-                                 geometry.hydraulic_radius, spec.mu_w, K)
-            ax.plot(p / 1e3, y, "k-", lw=1.2, label=f"Janssen, K = {K:.3f}")
-            ax.plot(spec.mu_w * p / 1e3, y, "k--", lw=1.0, label=r"Janssen $\mu_w p$")
-        ax.set_title(wall.replace("_", " "))
-        xlabel = "wall traction, facet means (kPa)"
-        ax.set_ylabel("height y (m)")
-        ax.grid(alpha=0.3)
-        # The re-entrant bin-hopper corner carries a stress singularity: scale the axis to
-        # the wall's bulk and note the clipped peak instead of letting it flatten the curve.
-        # The note goes in the axis label, where no legend can cover it (one did, in the
-        # hopper's lower right corner).
-        values = np.array([r["p_n_facet"] for r in rows if r["wall"] == wall])
-        high = max(np.percentile(values, 95), 1e-9)
-        if values.max() > 1.5 * high:
-            ax.set_xlim(-0.05 * high / 1e3, 1.5 * high / 1e3)
-            xlabel += f"\ncorner peak {values.max() / 1e3:.0f} kPa, off scale"
-        ax.set_xlabel(xlabel)
-        ax.legend(fontsize=7, loc="best")  # after the limits: "best" of what is shown
-    fig.suptitle(f"{scene.name}: wall pressures")
-    fig.tight_layout()
-    fig.savefig(path, dpi=130)
-    plt.close(fig)

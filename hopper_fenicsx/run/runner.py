@@ -6,7 +6,6 @@
 """
 from __future__ import annotations
 
-import dataclasses
 import shutil
 import sys
 import time
@@ -15,19 +14,16 @@ from pathlib import Path
 
 from mpi4py import MPI
 
-from hopper_fenicsx.platform import blas
-from hopper_fenicsx.platform import compat
-from hopper_fenicsx.silo import design
-from hopper_fenicsx.outputs import io, report
 from hopper_fenicsx.errors import SceneError, SolverError
 from hopper_fenicsx.model.problem import Problem, check_mesh_names, prepare_mesh_file
-from hopper_fenicsx.scene.spec import Scene, load_scene
-from hopper_fenicsx.outputs.progress import Progress
-from hopper_fenicsx.outputs import checkpoint
-from hopper_fenicsx.outputs import known_errors
-from hopper_fenicsx.outputs import time_error
-from hopper_fenicsx.numerics.options import check_petsc_options, line_search_for
-from hopper_fenicsx.numerics.time_stepping import Interrupted, simulate
+from hopper_fenicsx.numerics.options import check_petsc_options
+from hopper_fenicsx.numerics.time_stepping import Interrupted
+from hopper_fenicsx.outputs import checkpoint, time_error
+from hopper_fenicsx.outputs.run_folder import RunFolder
+from hopper_fenicsx.run import companion, drive
+from hopper_fenicsx.run.resume import check_resumable
+from hopper_fenicsx.run.summary import end_state, error_line, summary_of
+from hopper_fenicsx.scene.spec import Scene
 
 
 @dataclass
@@ -40,23 +36,6 @@ class RunResult:
     # time.error_estimate: {T: {wall: (s, p_n, tau)}}, the wall profiles' means over the
     # window before each estimate time (rank 0; time_error.WindowMeans.profiles)
     window_means: dict | None = None
-
-
-def _rank0_print(comm):
-    def log(*args, **kwargs):
-        if comm.rank == 0:
-            print(*args, **kwargs, flush=True)
-    return log
-
-
-def _arm(stop_requested) -> None:
-    if hasattr(stop_requested, "arm"):
-        stop_requested.arm()
-
-
-def _progress(label: str, t_end: float, comm, quiet: bool):
-    """Rank 0's progress line (None elsewhere, and with quiet)."""
-    return None if quiet or comm.rank != 0 else Progress(label, t_end)
 
 
 def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
@@ -80,127 +59,6 @@ def validate(scene: Scene, comm=MPI.COMM_WORLD) -> Path:
             remove_made_mesh(scene, Path(mesh_file), comm)
         raise
     return Path(mesh_file)
-
-
-def preceding_scene(scene: Scene) -> Scene | None:
-    """The scene whose end state this one starts from (`initial.from_scene`), if any."""
-    name = scene.initial.from_scene
-    if not name:
-        return None
-    path = Path(name)
-    if path.suffix == ".toml" and not path.is_absolute():
-        name = str(Path(scene.base_dir) / path)
-    first = load_scene(name, allow_script=True)  # its mesh is replaced: nothing runs
-    if first.initial.from_scene:
-        raise SceneError("initial.from_scene", f"'{name}' itself starts from another scene; "
-                         "chain at most one preceding scene")
-    # The initial state belongs to this scene's bin and material: the preceding scene runs
-    # on this scene's mesh, with its material (but its own viscosity: a quasi-static fill's
-    # velocity is a loading rate, not a flow), and keeps its own loading, walls and solver.
-    # The state is laid out on this scene's spaces: the velocity degree carries over too.
-    material = dataclasses.replace(scene.material, viscosity=first.material.viscosity)
-    solver = dataclasses.replace(first.solver, degree=scene.solver.degree)
-    return first.replace(geometry=scene.geometry, mesh=scene.mesh, material=material,
-                         solver=solver, base_dir=scene.base_dir)
-
-
-def _run_preceding(first: Scene, name: str, mesh_file: Path, comm, log,
-                   quiet: bool = False, stop_requested=None, prune: bool = True) -> Problem:
-    """Run the preceding scene `first` in memory; its problem's mesh and state seed the
-    run of scene `name`."""
-    problem = Problem(first, comm, mesh_file=mesh_file, prune=prune)
-    problem.apply_initial_velocity()
-    log(f"{name}: initial state from '{first.name}' ({problem.dofs} velocity dofs)")
-    try:
-        progress = _progress(f"{first.name} (initial state)", first.time.t_end, comm, quiet)
-        _arm(stop_requested)
-        record = simulate(problem, log=lambda *a, **k: None, progress=progress,
-                          stop_requested=stop_requested)
-        if progress is not None:
-            progress.close()
-    except SolverError as err:
-        err.args = (f"initial state ('{first.name}'): {err.args[0]}",)
-        raise
-    log(f"{first.name}: {record.steps} steps, {record.iterations} iterations, "
-        f"{record.runtime_s:.1f} s")
-    return problem
-
-
-def _error_line(summary: dict) -> str:
-    """The run's stated errors in a line (summary.json's `time_error_estimate` and
-    `study_errors`), or ''."""
-    parts = []
-    estimate = summary.get("time_error_estimate") or {}
-    if "segment_normal" in estimate:
-        parts.append(f"time error (companion at dt = {estimate['companion_dt']:g} s) "
-                     f"{100 * estimate['segment_normal']:.2g}% in segment forces, "
-                     f"{100 * estimate['profile']:.2g}% in profiles")
-    study = summary.get("study_errors") or {}
-    known = [f"{kind} {100 * study[kind]['segment_normal']:.2g}% / "
-             f"{100 * study[kind]['profile']:.2g}%" for kind in ("spatial", "temporal")
-             if study.get(kind)]
-    if known:
-        parts.append("the work-precision study's error for this mesh and step (segment "
-                     f"forces / profiles): {', '.join(known)}")
-    return "; ".join(parts)
-
-
-def _estimate_times(scene: Scene) -> list[float]:
-    """The times a time-error estimate is stated at: the output times of the run, and its
-    end."""
-    end = scene.time.t_end
-    return sorted({t for t in scene.output.times if 0 < t < end * (1 + 1e-12)} | {end})
-
-
-def _sampler(problem, stations, means, comm):
-    """on_step for simulate: the committed state's wall stations into `means` (rank 0)
-    at the steps its windows need. Collective: every rank decides alike from t."""
-    def on_step(t):
-        if not means.wants(t):
-            return
-        with problem.committed_state():
-            rows = stations.rows(t)
-        if comm.rank == 0:
-            means.add(t, rows)
-    return on_step
-
-
-def _time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_requested,
-                         first, prune: bool = True) -> dict:
-    """time.error_estimate: the companion run at 2 dt from the same initial state (the
-    preceding scene's, rerun if this run was resumed), in memory, and the estimate
-    (time_error.estimate); on rank 0. A companion that fails is reported, not fatal."""
-    dt = 2 * scene.time.dt
-    twin = scene.replace(time=dataclasses.replace(scene.time, dt=dt, error_estimate=False))
-    label = f"{scene.name} (time-error companion, dt = {dt:g} s)"
-    try:
-        preceding = preceding_scene(twin)
-        if preceding is not None and first is None:
-            first = _run_preceding(preceding, label, mesh_file, comm, log, quiet,
-                                   stop_requested, prune)
-        problem = Problem(twin, comm, mesh_file=mesh_file, prune=prune,
-                          mesh=None if first is None else (first.mesh, first.facet_tags))
-        if first is not None:
-            problem.load_state(first)
-        problem.apply_initial_velocity()
-        twin_means = time_error.WindowMeans(means.times, dt=dt)
-        on_step = _sampler(problem, io.WallStations(problem), twin_means, comm)
-        on_step(0.0)
-        progress = _progress(label, twin.time.t_end, comm, quiet)
-        _arm(stop_requested)
-        record = simulate(problem, log=lambda *a, **k: None, progress=progress,
-                          on_step=on_step, stop_requested=stop_requested)
-        if progress is not None:
-            progress.close()
-    except SolverError as err:
-        log(f"{label}: failed, no estimate: {err.args[0]}")
-        return {"failed": str(err.args[0])[:300], "companion_dt": dt}
-    log(f"{label}: {record.steps} steps, {record.iterations} iterations, "
-        f"{record.runtime_s:.1f} s")
-    if comm.rank != 0:
-        return {}
-    return {**time_error.estimate(means.profiles(), twin_means.profiles()),
-            "companion_dt": dt, "window_s": means.window}
 
 
 def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
@@ -230,245 +88,103 @@ def remove_made_mesh(scene: Scene, mesh_file: Path, comm) -> None:
 
 def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
          prune) -> RunResult:
-    log = (lambda *a, **k: None) if quiet else _rank0_print(comm)
+    log = drive.silent if quiet else drive.rank0_print(comm)
     start = time.perf_counter()
-    preceding = None if resume else preceding_scene(scene)  # a bad one fails up front
+    preceding = None if resume else drive.preceding_scene(scene)  # a bad one fails up front
     if preceding is not None:
         check_petsc_options(preceding.solver)
-    staged = io.StagedDirectory(Path(directory), comm, resume=resume)
-    out = staged.path
+    folder = RunFolder(directory, comm, resume=resume)
+    problem, loop, extra, first = _begin(scene, folder, comm, log, quiet, mesh_file, resume,
+                                         preceding, stop_requested, prune)
+    folder.open(problem, extra, log)
+    _warn_late_outputs(scene, comm, log, quiet)
+    log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
+        f"terms: {', '.join(problem.term_names())}")
+    # time.error_estimate: this run's window means, for the companion at 2 dt to meet.
+    means, on_step = None, None
+    if scene.time.error_estimate:
+        means = time_error.WindowMeans(companion.estimate_times(scene), dt=scene.time.dt)
+        if comm.rank == 0 and "time_error_means" in extra:
+            means.restore(extra["time_error_means"])
+        on_step = companion.sampler(problem, folder.stations, means, comm)
+        if not resume:
+            on_step(0.0)
+
+    def on_checkpoint(loop_state):
+        folder.checkpoint(loop_state, {} if means is None else
+                          {"time_error_means": means.state()})
+
+    if scene.initial.from_scene and not resume:
+        folder.output(0.0)  # the state the run starts from
+    try:
+        record = drive.drive(problem, scene.name, comm, quiet, stop_requested, log=log,
+                             warnings=True, on_output=folder.output,
+                             on_step=on_step, resume=loop, on_checkpoint=on_checkpoint)
+        estimate = None if means is None else companion.time_error_estimate(
+            scene, means, mesh_file, comm, log, quiet, stop_requested, first, prune)
+    except Interrupted as stop:
+        stop.directory = folder.interrupted(stop.history)
+        raise
+    except SolverError as err:
+        last_good = getattr(err, "last_good_time", None)
+        failed = folder.failed(last_good, getattr(err, "history", []))
+        err.args = (f"{err.args[0]}; output up to the last good step (t = {last_good:.6g} s) "
+                    f"is in {failed}",)
+        raise
+    folder.close_fields()
+    summary = summary_of(problem, record, comm, start, end_state(problem, folder.wall_rows),
+                         estimate)
+    final = folder.finish(summary, record.history, summary.get("flow_pattern"))
+    log(f"{scene.name}: {record.steps} steps ({record.retries} retries), "
+        f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
+        f"{record.factorisations} factorisations, {summary['runtime_s']:.1f} s; "
+        f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
+    stated = error_line(summary)
+    if stated:
+        log(f"{scene.name}: {stated}")
+    return RunResult(final, summary, folder.wall_rows, record.history, problem,
+                     None if means is None or comm.rank != 0 else means.profiles())
+
+
+def _begin(scene, folder, comm, log, quiet, mesh_file, resume, preceding, stop_requested,
+           prune):
+    """The run's problem and where it starts: (problem, loop state, checkpoint extra, the
+    preceding scene's problem). A failure here leaves no output but DIR.failed for a failed
+    preceding scene; nothing for an interruption or a scene error found on the mesh."""
     loop, extra, first = None, {}, None
     try:
         if resume:
-            _check_resumable(scene, out)
-            problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune)
-            loop, extra = checkpoint.read(out, problem)
+            check_resumable(scene, folder.path)
+            problem = drive.start(scene, comm, mesh_file, prune, initial_velocity=False)
+            loop, extra = checkpoint.read(folder.path, problem)
             log(f"{scene.name}: resuming from step {loop['step']} (t = {loop['t']:.6g} s)")
-        elif preceding is not None:
-            first = _run_preceding(preceding, scene.name, mesh_file, comm, log, quiet,
-                                   stop_requested, prune)
-            problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune,
-                              mesh=(first.mesh, first.facet_tags))
-            problem.load_state(first)
         else:
-            problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune)
-        if not resume:
-            problem.apply_initial_velocity()  # after load_state: it replaces the rest state
+            if preceding is not None:
+                first = drive.run_preceding(preceding, scene.name, mesh_file, comm, log,
+                                            quiet, stop_requested, prune)
+            problem = drive.start(scene, comm, mesh_file, prune, first)
     except SolverError:
-        staged.fail()
+        folder.fail_early()
         raise
     except Interrupted as stop:  # during the initial state: nothing to resume from
-        staged.discard()
+        folder.discard()
         stop.args = (f"interrupted in the initial state ('{preceding.name}') at t = "
                      f"{stop.t:.6g} s",)
         stop.directory = None
         raise
     except SceneError:
         if not resume:
-            staged.discard()  # e.g. an initial velocity that is not finite on the mesh
+            folder.discard()  # e.g. an initial velocity that is not finite on the mesh
         raise
-    if comm.rank == 0:
-        (out / "scene.toml").write_text(scene.to_toml())
+    return problem, loop, extra, first
+
+
+def _warn_late_outputs(scene, comm, log, quiet) -> None:
     late = [t for t in scene.output.times if t > scene.time.t_end * (1 + 1e-12)]
     if late:  # shown even with -q: a time asked for that will not come
         line = (f"{scene.name}: output.times after t_end = {scene.time.t_end:g} s are not "
                 f"reached: {', '.join(f'{t:g}' for t in late)}")
         if quiet:
-            _rank0_print(comm)(f"warning: {line}", file=sys.stderr)
+            drive.rank0_print(comm)(f"warning: {line}", file=sys.stderr)
         else:
             log(line)
-    log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
-        f"terms: {', '.join(problem.term_names())}")
-
-    fields = None
-    if scene.output.xdmf:
-        fields = io.FieldWriter(problem, out / "fields.xdmf", append=bool(extra.get("written")),
-                                log=log)
-    stations = io.WallStations(problem)
-    wall_rows: list = extra.get("wall_rows", [])
-    reaction_rows: list = extra.get("reaction_rows", [])
-    written = extra.get("written", [])
-
-    def on_output(t):
-        with problem.committed_state():
-            wall_rows.extend(stations.rows(t))
-            reaction_rows.extend(io.reaction_rows(problem, t))
-            if fields is not None:
-                fields.write(t)
-        written.append(t)
-        if comm.rank == 0:
-            io.write_csv(out / "wall_pressure.csv", io.WALL_COLUMNS, wall_rows)
-            io.write_csv(out / "reactions.csv", io.REACTION_COLUMNS, reaction_rows)
-
-    # time.error_estimate: this run's window means, for the companion at 2 dt to meet.
-    means, on_step = None, None
-    if scene.time.error_estimate:
-        means = time_error.WindowMeans(_estimate_times(scene), dt=scene.time.dt)
-        if comm.rank == 0 and "time_error_means" in extra:
-            means.restore(extra["time_error_means"])
-        on_step = _sampler(problem, stations, means, comm)
-        if not resume:
-            on_step(0.0)
-
-    def on_checkpoint(loop_state):
-        state = {"wall_rows": wall_rows, "reaction_rows": reaction_rows, "written": written}
-        if means is not None:
-            state["time_error_means"] = means.state()
-        checkpoint.write(out, problem, loop_state, state if comm.rank == 0 else {})
-
-    if scene.initial.from_scene and not resume:
-        on_output(0.0)  # the state the run starts from
-    progress = _progress(scene.name, scene.time.t_end, comm, quiet)
-    if progress is not None:
-        log = progress.message  # a retry's line goes above the live progress line
-    _arm(stop_requested)  # after every mesh read (see StopOnSignals)
-    try:
-        shout = _rank0_print(comm)
-
-        def warn(line):  # shown even with -q (which has no live line to write above)
-            if progress is not None:
-                progress.message(f"warning: {line}")
-            else:
-                shout(f"warning: {line}", file=sys.stderr)
-        record = simulate(problem, on_output=on_output, log=log, progress=progress,
-                          warn=warn, on_step=on_step,
-                          resume=loop, on_checkpoint=on_checkpoint,
-                          stop_requested=stop_requested)
-        if progress is not None:
-            progress.close()
-        time_error_estimate = None
-        if means is not None:
-            time_error_estimate = _time_error_estimate(scene, means, mesh_file, comm, log,
-                                                       quiet, stop_requested, first, prune)
-    except Interrupted as stop:
-        if progress is not None:
-            progress.close()
-        if fields is not None:
-            fields.close()
-        if comm.rank == 0:
-            io.write_history(out, scene.output, stop.history)
-        stop.directory = out
-        raise
-    except SolverError as err:
-        if progress is not None:
-            progress.close()
-        last_good = getattr(err, "last_good_time", None)
-        if last_good is not None and last_good > 0 and (not written or written[-1] < last_good):
-            on_output(last_good)  # keep the last good state readable
-        if fields is not None:
-            fields.close()
-        if comm.rank == 0:
-            io.write_history(out, scene.output, getattr(err, "history", []))
-        failed = staged.fail()
-        err.args = (f"{err.args[0]}; output up to the last good step (t = {last_good:.6g} s) "
-                    f"is in {failed}",)
-        raise
-    if fields is not None:
-        fields.close()
-
-    with problem.committed_state():
-        weight = problem.weight()
-        reactions = problem.vertical_reactions()
-        flow = None
-        if not scene.loading.quasi_static and design.applies(scene):
-            from hopper_fenicsx.silo.flow_pattern import flow_pattern
-            last = max((r["time"] for r in wall_rows), default=None)
-            flow = flow_pattern(problem, [r for r in wall_rows if r["time"] == last])
-    momentum_rate = problem.momentum_rate_vertical()
-    total = sum(reactions.values())
-    converged = [h for h in record.history if h["converged"]]
-    summary = {
-        "scene": scene.name, "dofs": problem.dofs, "ranks": comm.size,
-        "runtime_s": time.perf_counter() - start, "solve_time_s": record.runtime_s,
-        "steps": record.steps, "iterations": record.iterations,
-        "mean_iterations_per_step": record.iterations / max(1, record.steps),
-        "jacobian_assemblies": record.jacobian_assemblies,
-        "factorisations": record.factorisations, "retries": record.retries,
-        "jacobian_mode": scene.solver.jacobian, "linear_solver": scene.solver.linear,
-        "linear_iterations": sum(h["linear_iterations"] for h in record.history),
-        "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
-        # The step's momentum balance: what the boundaries carry is the weight plus the
-        # rate of vertical momentum (a discharge that is still speeding up or slowing
-        # down; zero at rest and in quasi-static scenes).
-        "momentum_rate_vertical": momentum_rate,
-        "equilibrium_error": abs(total - weight - momentum_rate) / weight if weight > 0
-        else 0.0,
-        "dolfinx_version": compat.DOLFINX_VERSION, "terms": problem.term_names(),
-        # What the scene left out and why (pruning.py); with --no-prune, what was kept in
-        # at a zero coefficient.
-        "pruned": problem.plan.prune,
-        "left_out": {p.name: p.reason for p in problem.plan.left_out()},
-        "kept_at_zero": {p.name: p.reason for p in problem.plan.kept_at_zero()},
-        "velocity_degree": scene.solver.degree,
-        # The BLAS that PETSc and MUMPS run on here (the factorisations' speed: OpenBLAS is
-        # 2.5-4x faster than the reference BLAS at 2e5 dofs and above).
-        "blas": blas.in_use(),
-        "line_search": line_search_for(problem.scene.solver, problem),
-        # Of the converged steps that iterated: the share whose last iteration contracted
-        # the residual by 100 or more (Newton's quadratic end game).
-        "fast_final_contraction_fraction": _fast_fraction(converged),
-    }
-    if converged and "discharge_rate" in converged[-1]:
-        summary["final_discharge_rate"] = converged[-1]["discharge_rate"]
-        summary["final_inflow_rate"] = converged[-1]["inflow_rate"]
-    if time_error_estimate is not None:
-        summary["time_error_estimate"] = time_error_estimate
-    if flow is not None:
-        summary["flow_pattern"] = flow
-    # The work-precision study's errors for this mesh, degree and dt, where it studied
-    # this scene (known_errors); null where it did not.
-    summary["study_errors"] = known_errors.lookup(scene)
-    if comm.rank == 0:
-        io.write_history(out, scene.output, record.history)
-        io.write_json(out / "summary.json", summary)
-        if scene.output.figures:
-            io.plot_wall_pressure(out / "figures" / "wall_pressure.png", wall_rows, scene)
-            if not scene.loading.quasi_static:
-                from hopper_fenicsx.outputs.figures import plot_discharge_figures
-                plot_discharge_figures(out / "figures", wall_rows, record.history, scene)
-        report.write_report(out, scene, wall_rows, figure=scene.output.figures, flow=flow)
-    final = staged.succeed()
-    log(f"{scene.name}: {record.steps} steps ({record.retries} retries), "
-        f"{record.iterations} iterations, {record.jacobian_assemblies} Jacobian assemblies, "
-        f"{record.factorisations} factorisations, {summary['runtime_s']:.1f} s; "
-        f"equilibrium error {summary['equilibrium_error']:.2e}; output in {final}")
-    stated = _error_line(summary)
-    if stated:
-        log(f"{scene.name}: {stated}")
-    return RunResult(final, summary, wall_rows, record.history, problem,
-                     None if means is None or comm.rank != 0 else means.profiles())
-
-
-def _flat(data: dict, prefix: str = "") -> dict:
-    out = {}
-    for key, value in data.items():
-        if isinstance(value, dict):
-            out.update(_flat(value, f"{prefix}{key}."))
-        else:
-            out[prefix + key] = value
-    return out
-
-
-def _check_resumable(scene: Scene, directory: Path) -> None:
-    """The scene to resume must be the checkpoint's, up to its end time and its output
-    settings (which may grow: a finished run extended to a later t_end)."""
-    import tomllib
-    try:
-        stored = tomllib.loads((directory / "scene.toml").read_text())
-    except (OSError, tomllib.TOMLDecodeError) as err:
-        raise SceneError("--resume", f"{directory} holds no readable scene.toml: "
-                         f"{' '.join(str(err).split())}") from None
-    free = ("time.t_end", "output.")
-    ours, theirs = (_flat(d) for d in (tomllib.loads(scene.to_toml()), stored))
-    differ = sorted(k for k in set(ours) | set(theirs)
-                    if ours.get(k) != theirs.get(k) and not k.startswith(free))
-    if differ:
-        raise SceneError("--resume", f"the scene differs from the checkpoint's in "
-                         f"{', '.join(differ)} (only time.t_end and [output] may change)")
-
-
-def _fast_fraction(steps: list[dict], below: float = 0.01) -> float:
-    contractions = [h["last_contraction"] for h in steps if h["iterations"] > 0]
-    if not contractions:
-        return 1.0
-    return sum(1 for c in contractions if c < below) / len(contractions)
