@@ -1,70 +1,13 @@
 """Mohr-Coulomb point plasticity in vectorised NumPy: the return map and its tangent.
 
-Nothing here knows about meshes or dolfinx: every function maps arrays of
-point values to arrays of point values, so the same code serves quadrature
-points, tests and benchmarks.
-
-Conventions (the rest of the code relies on them)
--------------------------------------------------
-* Plane strain.  A stress or strain state at N points is an ``(N, 4)`` array
-  ``[xx, yy, zz, xy]``.  The shear entry is the *tensor* component
-  (``eps_xy = gamma_xy / 2``), so a double contraction weighs it twice:
-  ``a : b = a_xx b_xx + a_yy b_yy + a_zz b_zz + 2 a_xy b_xy``.
-  ``eps_zz`` is zero for a plane-strain model, but the arrays carry it so the
-  same maps also serve generalised states; ``sigma_zz`` is a genuine principal
-  stress and takes part in the yield condition.
-* Tension positive.  A granular fill at rest has negative stresses.
-* Principal stresses are sorted ``s1 >= s2 >= s3``: ``s1`` is the least
-  compressive, ``s3`` the most compressive.
-* Angles are given in degrees (``MohrCoulomb.phi``, ``.psi``), cohesion and
-  stresses in Pa.
-* Velocity gradients are ``(N, 2, 2)`` arrays ``L[n, i, j] = dv_i/dx_j``.
-
-Mohr-Coulomb return map
------------------------
-Yield function and plastic potential (principal stresses, tension positive)::
-
-    f = (s1 - s3) + (s1 + s3) sin(phi) - 2 c cos(phi)
-    g = (s1 - s3) + (s1 + s3) sin(psi)
-
-The return is the implicit (backward-Euler) closest-point projection in the
-energy norm of the elastic stiffness, done in principal stress space with the
-trial principal directions (an isotropic return keeps them).  Because every
-face of the Mohr-Coulomb pyramid is a plane and the model is perfectly
-plastic, each return is a closed-form linear solve; there are no iterations.
-The region is selected as in de Souza Neto, Peric & Owen (2008), ch. 8:
-
-1. ``f(trial) <= 0``                        -> elastic (region 0).
-2. Return to the main plane (one multiplier).  If the result is still
-   ordered (``s1 >= s2 >= s3``)             -> plane (region 1).
-3. Otherwise the trial point lies beyond one of the two edges.  The plane
-   return moves the gaps ``s1 - s2`` and ``s2 - s3`` down at rates
-   ``2G(1 + sin psi)`` and ``2G(1 - sin psi)`` per unit multiplier, so the
-   gap that closes first tells which edge was crossed::
-
-       (1 - sin psi)(s1 - s2) <= (1 + sin psi)(s2 - s3)
-           -> edge s1 = s2 ("triaxial compression" edge, region 2)
-           else edge s2 = s3 ("triaxial extension" edge, region 3)
-
-   The edge return has two multipliers (main plane plus the neighbouring
-   plane of the sextant on the other side of the edge).  Only their sum
-   moves the stress along the edge; their difference is fixed by the edge
-   equality and is closed form too.
-4. If the edge result is out of order (``s2 < s3`` on edge 2, ``s1 < s2`` on
-   edge 3) the point lies beyond the apex: return to the apex
-   ``s1 = s2 = s3 = c cot(phi)`` (region 4), which is exactly zero for
-   ``c = 0``.  For ``phi = 0`` (Tresca) there is no apex and step 4 never
-   applies.
-
-At the apex of a non-associated model the plastic strain increment is taken
-as ``D^-1 (trial - apex)``, as de Souza Neto et al. do; it is not required to
-lie in the cone of the plastic-potential normals.
-
-Optional tension cut-off (approximate): after the Mohr-Coulomb return every
-principal stress above ``tension_cutoff`` is clipped to it (region 5).  This
-is not a multi-surface closest-point return; it is admissible (the clipped
-stress satisfies ``f <= 0`` because ``tension_cutoff <= c cot(phi)`` is
-enforced) and its tangent treats the clipped principal values as fixed.
+Nothing here knows about meshes or dolfinx: arrays of point values in, arrays out, so the
+same code serves quadrature points, tests and benchmarks. States are (N, 4) arrays
+[xx, yy, zz, xy] with tensor shear, tension positive; principal stresses sorted s1 >= s2 >= s3;
+angles in degrees. The return is the implicit closest-point projection in the energy norm of
+the elastic stiffness, in principal space: elastic, main plane, the two edges and the apex,
+each in closed form (de Souza Neto, Peric and Owen 2008, ch. 8), and an optional tension
+cut-off that clips. The conventions, the region selection and the apex's plastic strain are
+set out in docs/method.md, "The Mohr-Coulomb return map".
 """
 
 from __future__ import annotations

@@ -1,68 +1,13 @@
-"""Explicit convection of the stress history: s* = s - dt v.grad s.
+"""Explicit convection of the stress history: s* = s - dt v.grad s, by a first-order
+upwind exchange between cells applied pointwise (the history lives in a quadrature space,
+which has no gradient).
 
-The history lives in a quadrature space, which has no gradient, so the convective term is
-not written as v.grad s. It is replaced by a first-order upwind exchange between cells,
-applied pointwise so that each stored point keeps its own value.
-
-The scheme
-----------
-For a cell K with outward normal n_K, a step dt of the committed velocity v moves into K,
-through its boundary, the fraction
-
-    theta_K = dt / |K| * integral over dK of max(-v.n_K, 0) ds
-
-of its area. That material carries the content of the cell it comes from: the cell mean of the
-neighbour across an interior facet, and K's own mean across a boundary facet (zero gradient at
-an inflow boundary, e.g. the free top surface through which material enters). Summed,
-
-    I_K = dt / |K| * [ sum over interior facets f of dK of
-                          integral over f of max(-v.n_K, 0) * mean_nbr(f) ds
-                     + integral over the boundary facets of dK of max(-v.n, 0) * mean_K ds ].
-
-Here mean_X is the quadrature-weighted mean of the values stored in cell X. Every point q of K
-is then updated as
-
-    s*_q = (1 - theta_K) s_q + I_K.
-
-The inflow replaces the fraction theta_K of each point's value with the incoming mean.
-
-Properties
-----------
-- Consistency: since I_K = sum_f theta_f mean_f with sum_f theta_f = theta_K, the update can be
-  written s*_q = s_q + sum_f theta_f (mean_f - s_q). A uniform s therefore stays exactly uniform
-  (up to rounding) in any velocity field, divergence-free or not.
-- Bounds: if theta_K <= 1 the new value is a convex combination of s_q and neighbouring means,
-  so the global maximum never grows and the minimum never falls. The Courant number of the
-  scheme is `cfl() = max_K theta_K`, the largest fraction of a cell replaced in one step.
-  Above 1 the weight 1 - theta_K is negative and the bounds, and stability, are lost.
-- Accuracy: first order (it smears like upwind finite volumes). The pointwise form keeps the
-  variation inside a cell, scaled down by (1 - theta_K) in each step.
-- It is not conservative: it is the advective form of the transport, which is what a stress
-  history needs.
-
-Implementation
---------------
-theta and I are UFL forms tested with DG0 functions and compiled once. Interior facets (dS)
-give each side the inflow through its own normal, n('+') or n('-'), times the other side's
-mean. Exterior facets (ds) multiply by the cell's own mean. Every `apply` fills the DG0
-cell-mean Function from the quadrature array, re-assembles both forms for the current v and dt,
-divides by the cell areas (assembled once, exact) and updates the points with NumPy.
-The cell means use the reference weights of the history's quadrature rule, which is exact
-for affine cells (straight-sided simplices, the project's meshes). The facet rule (degree 4 by
-default, exact for the P2 normal velocity of a facet) is not exact where v.n changes sign
-inside a facet, but theta and I use the same points, so the properties above still hold.
-
-In an axisymmetric section every integral (the cell's area, the inflow through its facets)
-carries the weight r: the cells are then rings, and theta_K the fraction of a ring's volume
-that flows in.
-
-In parallel the mesh must ghost the cells that share a facet with another rank
-(GhostMode.shared_facet), so that a process-boundary facet sees both of its cells. The
-assembled DG0 vectors are summed into their owners, then scattered to the ghosts. The input
-array covers the owned and ghost points (the caller keeps it scattered); the cell means are
-scattered forward too, so the owners' values win. The result covers the owned and ghost points
-and is already consistent across ranks. The velocity's ghost values must be current (the
-solver scatters it forward).
+Each point of cell K becomes (1 - theta_K) s_q + I_K: theta_K is the fraction of K's area
+that flows in during dt, I_K the inflow's content (the upwind neighbours' cell means, K's own
+across a boundary). A uniform s stays uniform, the bounds hold for theta_K <= 1 (`cfl()`),
+the scheme is first order and not conservative (the advective form a stress history needs).
+The scheme, its properties, the axisymmetric weight and the parallel ghosting are set out in
+docs/method.md, "The stress transport scheme".
 """
 from __future__ import annotations
 
