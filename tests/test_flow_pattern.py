@@ -49,12 +49,12 @@ def test_wall_sliding_share_weighs_stations_by_length_and_skips_the_corners():
     # 0.5, 1, 0.5) the middle one is stuck.
     rows = [row(0.3, s, 1 - 0.1 * s, v) for s, v in
             zip(range(5), (0.0, 1.0, 0.001, 1.0, 0.0))]
-    share, stuck = fp._wall_sliding(rows, threshold=0.01)
+    share, stuck = fp._wall_sliding(rows, "hopper_wall", threshold=0.01)
     assert share == pytest.approx(0.5)
     assert stuck == [pytest.approx(0.8), pytest.approx(0.8)]
     # Both sides of a full model are separate lines.
     mirrored = rows + [dict(r, x=-0.3, v_t=1.0) for r in rows]
-    share, _ = fp._wall_sliding(mirrored, threshold=0.01)
+    share, _ = fp._wall_sliding(mirrored, "hopper_wall", threshold=0.01)
     assert share == pytest.approx(0.75)
     assert np.allclose(fp._station_lengths(np.array([0.0, 1.0, 3.0])), [0.5, 1.5, 1.0])
 

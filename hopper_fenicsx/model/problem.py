@@ -25,6 +25,7 @@ from hopper_fenicsx.model import forms
 from hopper_fenicsx.model import pruning
 from hopper_fenicsx.model.boundaries import make_boundary
 from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.scene.geometry import OUTLET, TOP
 from hopper_fenicsx.mesh.geometry import check_msh, physical_names, write_msh, write_polygon_msh
 
 
@@ -314,7 +315,9 @@ class Problem:
 
     def step_quantities(self) -> dict:
         """Per-step figures for history.csv, of the step just committed."""
-        out = {"discharge_rate": self.mass_flux("outlet"), "inflow_rate": -self.mass_flux("top")}
+        role = self.scene.boundary_with_role  # the outlet's and the top's, whatever their names
+        out = {"discharge_rate": self.mass_flux(role(OUTLET)),
+               "inflow_rate": -self.mass_flux(role(TOP))}
         if self.plan.needed("inertia"):
             out["cfl"] = self._cfl_per_second * float(self.ctx.dt.value)
             out["kinetic_energy"] = self.kinetic_energy()

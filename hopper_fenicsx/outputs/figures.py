@@ -7,6 +7,8 @@ discharge-rate history, with the closed-form references of DESIGN.md section 7.
 p_n in Pa, compressive positive); `history_rows` the rows of `history.csv`. The curves are
 the facet means `p_n_facet` (each wall facet's normal force over its length): the nodal
 values of a P2 wall alternate between vertices and mid-sides by a mode with no resultant.
+The walls are the boundaries with the bin wall's and the hopper wall's roles
+(Scene.boundary_with_role), the references' dimensions Scene.silo_geometry's.
 """
 from __future__ import annotations
 
@@ -14,6 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
 from hopper_fenicsx.silo import references
 from hopper_fenicsx.silo.wall_measures import as_float as _float, wall_profile
 
@@ -32,21 +35,17 @@ def select_times(times, limit: int = MAX_CURVES) -> list[float]:
 
 
 def _has_geometry(scene) -> bool:
-    """Whether scene.geometry describes the mesh (not a mesh file or a mesh script)."""
-    mesh = getattr(scene, "mesh", None)
-    return not (getattr(mesh, "file", "") or getattr(mesh, "script", ""))
-
-
-def _mu_w(scene, wall: str) -> float:
-    return float(getattr(scene.boundaries.get(wall), "mu_w", 0.0) or 0.0)
+    """Whether the mesh is a bin-hopper of known dimensions (Scene.silo_geometry): the
+    [geometry] table's, or a polygon's that draws one; not a mesh file's or script's."""
+    return scene.silo_geometry() is not None
 
 
 def bin_reference_pressures(scene, y) -> dict[str, np.ndarray]:
     """Janssen p_h (Pa) on the bin wall at heights y: label -> array, for the scene's elastic
     K = nu/(1-nu) and for EN 1991-4's K = 1.1 (1 - sin phi)."""
-    geometry, material = scene.geometry, scene.material
+    geometry, material = scene.silo_geometry(), scene.material
     depth = geometry.top_y - np.asarray(y, dtype=float)
-    R, mu_w, g = geometry.hydraulic_radius, _mu_w(scene, "bin_wall"), scene.loading.gravity
+    R, mu_w, g = geometry.hydraulic_radius, scene.wall_friction(BIN_WALL), scene.loading.gravity
     out = {}
     K = material.lateral_pressure_ratio
     out[fr"Janssen, elastic $K = \nu/(1-\nu)$ = {K:.3f}"] = references.janssen_pressure(
@@ -60,8 +59,8 @@ def bin_reference_pressures(scene, y) -> dict[str, np.ndarray]:
 def hopper_reference(scene, y) -> tuple[dict[str, np.ndarray], dict]:
     """EN 1991-4 section 6.3 hopper pressures (Pa) at heights y for the scene: label -> array,
     and the numbers behind them (h_h, p_vft, K, F_f, F_e)."""
-    geometry, material = scene.geometry, scene.material
-    mu_bin, mu_hop = _mu_w(scene, "bin_wall"), _mu_w(scene, "hopper_wall")
+    geometry, material = scene.silo_geometry(), scene.material
+    mu_bin, mu_hop = scene.wall_friction(BIN_WALL), scene.wall_friction(HOPPER_WALL)
     K = material.lateral_pressure_ratio
     curves = references.hopper_reference_pressures(
         y, bin_width=geometry.bin_width, outlet_width=geometry.outlet_width,
@@ -214,15 +213,16 @@ def _pressure_figure(path: Path, rows: list[dict], wall: str, times: list[float]
 
 def plot_bin_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Path:
     """Fig. 3: bin-wall normal pressure against height at several times, with Janssen."""
-    geometry, material, g = scene.geometry, scene.material, scene.loading.gravity
+    geometry, material, g = scene.silo_geometry(), scene.material, scene.loading.gravity
+    wall = scene.boundary_with_role(BIN_WALL)
     if times is None:
-        times = select_times([_float(r["time"]) for r in wall_rows if r["wall"] == "bin_wall"])
+        times = select_times([_float(r["time"]) for r in wall_rows if r["wall"] == wall])
     refs, marks = {}, []
     notes = ["No Janssen reference: the mesh is not the", "scene's bin-hopper geometry."]
     if _has_geometry(scene):
         y = np.linspace(geometry.transition_y, geometry.top_y, 200)
         refs = {k: (y, v / 1e3) for k, v in bin_reference_pressures(scene, y).items()}
-        mu_w, R = _mu_w(scene, "bin_wall"), geometry.hydraulic_radius
+        mu_w, R = scene.wall_friction(BIN_WALL), geometry.hydraulic_radius
         shape = "D/4 (round bin)" if geometry.axisymmetric else "B/2"
         notes = [f"Janssen at full gravity g = {g:g} m/s$^2$: hydraulic radius",
                  f"  R = {shape} = {R:g} m, $\\mu_w$ = {mu_w:g}, depth from the fill top",
@@ -232,16 +232,17 @@ def plot_bin_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Path:
                          f"{material.rho * g * R / mu_w / 1e3:.2f} kPa (any K).")
         marks = [("top of fill", geometry.top_y, "left", "above"),
                  ("bin-hopper transition", geometry.transition_y, "right", "below")]
-    return _pressure_figure(path, wall_rows, "bin_wall", times, scene, refs,
+    return _pressure_figure(path, wall_rows, wall, times, scene, refs,
                             f"{scene.name}: bin-wall normal pressure $p_n$ against height "
                             "(Fig. 3)", notes, marks)
 
 
 def plot_hopper_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Path:
     """Fig. 4: hopper-wall normal pressure against height at several times, with EN 1991-4."""
-    geometry, g = scene.geometry, scene.loading.gravity
+    geometry, g = scene.silo_geometry(), scene.loading.gravity
+    wall = scene.boundary_with_role(HOPPER_WALL)
     if times is None:
-        times = select_times([_float(r["time"]) for r in wall_rows if r["wall"] == "hopper_wall"])
+        times = select_times([_float(r["time"]) for r in wall_rows if r["wall"] == wall])
     refs, marks = {}, []
     notes = ["No EN 1991-4 reference: the mesh is not the", "scene's bin-hopper geometry."]
     if _has_geometry(scene):
@@ -262,7 +263,7 @@ def plot_hopper_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Pa
                      f"  the transition with K = {info['K']:.3f}."]
         marks = [("bin-hopper transition", geometry.transition_y, "left", "above"),
                  ("outlet", 0.0, "right", "below")]
-    return _pressure_figure(path, wall_rows, "hopper_wall", times, scene, refs,
+    return _pressure_figure(path, wall_rows, wall, times, scene, refs,
                             f"{scene.name}: hopper-wall normal pressure $p_n$ against height "
                             "(Fig. 4)", notes, marks)
 
@@ -310,9 +311,9 @@ def plot_discharge_figures(directory: Path, wall_rows: list[dict], history_rows:
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
     walls = {r["wall"] for r in wall_rows}
-    if "bin_wall" in walls:
+    if scene.boundary_with_role(BIN_WALL) in walls:
         paths.append(plot_bin_wall(directory / "fig3_bin_wall.png", wall_rows, scene))
-    if "hopper_wall" in walls:
+    if scene.boundary_with_role(HOPPER_WALL) in walls:
         paths.append(plot_hopper_wall(directory / "fig4_hopper_wall.png", wall_rows, scene))
     rate = plot_discharge_rate(directory / "discharge_rate.png", history_rows, scene)
     if rate is not None:
@@ -343,7 +344,9 @@ def write_run_figures(directory: Path, wall_rows: list[dict], history_rows: list
 def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
     """Normal pressure and wall shear against height on each wall; Janssen on the bin wall."""
     plt = _plt()
-    walls = [w for w in ("bin_wall", "hopper_wall") if any(r["wall"] == w for r in rows)]
+    # The bin wall and the hopper wall first (by role, whatever their names), then the rest.
+    roles = (scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL))
+    walls = [w for w in roles if w and any(r["wall"] == w for r in rows)]
     walls += sorted({r["wall"] for r in rows} - set(walls))
     if not walls:
         return
@@ -365,8 +368,10 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
             ax.plot(np.array([r["tau_facet"] for r in sel]) / 1e3, y, "x", ms=3,
                     color=colour)
         spec = scene.boundaries.get(wall)
-        if wall == "bin_wall" and getattr(spec, "mu_w", 0) > 0 and not scene.mesh.file:
-            geometry, material = scene.geometry, scene.material
+        geometry = scene.silo_geometry()
+        if (scene.role_of(wall) == BIN_WALL and getattr(spec, "mu_w", 0) > 0
+                and geometry is not None):
+            material = scene.material
             y = np.linspace(geometry.transition_y, geometry.top_y, 100)
             K = material.lateral_pressure_ratio
             p = references.janssen_pressure(geometry.top_y - y, material.rho,
@@ -475,10 +480,10 @@ def plot_design(path: Path, check) -> Path:
     discharge pressures, and the discharge overpressure factor against height."""
     plt = _plt()
     scene = check.scene
-    g = scene.geometry
+    g = check.geometry
     fig, axes = plt.subplots(1, 3, figsize=(14, 5.2), gridspec_kw={"width_ratios": [1, 1, 0.9]})
-    panels = (("bin_wall", check.en_bin, (g.transition_y, g.top_y)),
-              ("hopper_wall", check.en_hopper, (0.0, g.transition_y)))
+    panels = ((BIN_WALL, check.en_bin, (g.transition_y, g.top_y)),
+              (HOPPER_WALL, check.en_hopper, (0.0, g.transition_y)))
     for ax, (wall, en, (low, high)) in zip(axes, panels):
         y_en = np.linspace(low, high, 200)
         ax.plot(en(y_en) / 1e3, y_en, "-", color="tab:blue", lw=1.3, label="EN filling")
@@ -491,7 +496,7 @@ def plot_design(path: Path, check) -> Path:
             _, envelope = check.profile(wall, discharge=True)
             ax.plot(envelope / 1e3, y, "s", ms=2.8, color="tab:red",
                     label="computed discharge (envelope)")
-            switch, _, switch_y = check.switch() if wall == "hopper_wall" else (np.nan,) * 3
+            switch, _, switch_y = check.switch() if wall == HOPPER_WALL else (np.nan,) * 3
             if np.isfinite(switch):
                 ax.plot(switch / 1e3, switch_y, "*", ms=11, mfc="none", color="k",
                         label=f"switch pressure ({switch / 1e3:.1f} kPa)")
@@ -505,7 +510,7 @@ def plot_design(path: Path, check) -> Path:
     ax = axes[2]
     if check.discharge_times:
         factors = check.overpressure()
-        for wall, colour in (("bin_wall", "tab:green"), ("hopper_wall", "tab:purple")):
+        for wall, colour in ((BIN_WALL, "tab:green"), (HOPPER_WALL, "tab:purple")):
             y, computed, en = factors[wall]
             ax.plot(computed, y, ".", ms=3.5, color=colour,
                     label=f"computed, {wall.replace('_', ' ')}")

@@ -18,6 +18,15 @@ from hopper_fenicsx.errors import SceneError
 
 MODELS = ("full", "half", "axisymmetric")
 
+#: What a boundary is to the silo, whatever it is called: the bin's vertical wall, the
+#: hopper's converging wall, the outlet, the fill's top, the symmetry line (or axis) of a
+#: sectioned model. The design report, Figs. 3-4, the discharge rate and the flow pattern
+#: ask the scene which boundary has a role (`Scene.boundary_with_role`), never for a name.
+ROLES = ("bin_wall", "hopper_wall", "outlet", "top", "symmetry")
+BIN_WALL, HOPPER_WALL, OUTLET, TOP, SYMMETRY = ROLES
+#: A `role` that gives a boundary named after a role none (`role = "none"`).
+NO_ROLE = "none"
+
 
 MAX_CELLS = 2e6  # a mesh beyond this does not fit the machines the project targets
 
@@ -126,6 +135,12 @@ class BinHopper:
         return self.model == "axisymmetric"
 
     @property
+    def boundary_roles(self) -> dict:
+        """Boundary name -> role of the bin-hopper's mesh: each boundary has the role of
+        its name (the symmetry line only in a sectioned model)."""
+        return {name: name for name in ROLES if name != "symmetry" or self.sectioned}
+
+    @property
     def hydraulic_radius(self) -> float:
         """The bin's cross-section over its wall's perimeter (Janssen's and EN 1991-4's A/U):
         B/2 for the plane bin (two walls per metre of depth), D/4 for the round one,
@@ -185,3 +200,66 @@ DEFAULT_MESHES = {
     "bin_hopper_full": BinHopper(),
     "bin_hopper_half": BinHopper(model="half"),
 }
+
+
+def polygon_bin_hopper(vertices, roles, axisymmetric: bool = False,
+                       size: float = 0.0) -> BinHopper | None:
+    """The bin-hopper a polygon draws, read off its role-tagged edges, or None if it draws
+    none. `roles[i]` is the role of edge i (vertex i to i + 1; None: no role).
+
+    The rule: the polygon is a bin-hopper drawn as the built-in one is. Its `outlet` edges
+    lie on y = 0, centred on x = 0; its `bin_wall` edges are vertical at x = +-B/2 (only
+    x = B/2 in a section, whose polygon starts at x = 0); its `hopper_wall` edges lie on
+    the straight lines from the outlet's ends to the bin walls' lower ends; and the polygon
+    encloses the bin-hopper's area (nothing else bulges out). The dimensions follow: B,
+    the outlet width, the transition at the bin walls' lowest point, the fill height up to
+    their highest, the half-angle from the hopper's slope. Anything else: None (no design
+    report, no Janssen or EN 1991-4 references)."""
+    points = [(float(x), float(y)) for x, y in vertices]
+    n = len(points)
+    if len(roles) != n:
+        return None
+    span = max(max(p[i] for p in points) - min(p[i] for p in points) for i in (0, 1))
+    tol = 1e-6 * span
+
+    def corners(role):
+        return [p for i in range(n) if roles[i] == role for p in (points[i], points[(i + 1) % n])]
+
+    bins, hoppers, outlets = corners("bin_wall"), corners("hopper_wall"), corners("outlet")
+    if not (bins and hoppers and outlets):
+        return None
+    x_min = min(x for x, _ in points)
+    sectioned = x_min > -tol
+    if sectioned and abs(x_min) > tol:
+        return None  # a section starts at x = 0 (its symmetry line or axis)
+    half_b = max(abs(x) for x, _ in bins)
+    half_w = max(abs(x) for x, _ in outlets)
+    H = min(y for _, y in bins)
+    top = max(y for _, y in bins)
+    if (any(abs(abs(x) - half_b) > tol for x, _ in bins)
+            or any(abs(y) > tol for _, y in outlets) or not 0 < half_w < half_b - tol
+            or not H > tol or not top > H + tol or max(y for _, y in points) > top + tol):
+        return None
+    if not sectioned:  # both sides, mirrored
+        if not (min(x for x, _ in bins) < 0 < max(x for x, _ in bins)
+                and abs(min(x for x, _ in outlets) + half_w) <= tol):
+            return None
+    slope = (half_b - half_w) / H
+    if any(abs(abs(x) - (half_w + y * slope)) > tol or not -tol <= y <= H + tol
+           for x, y in hoppers):
+        return None
+    model = "axisymmetric" if axisymmetric else ("half" if sectioned else "full")
+    fill = top - H
+    try:
+        geometry = BinHopper(bin_width=2 * half_b, fill_height=fill,
+                             half_angle=math.degrees(math.atan(slope)),
+                             outlet_width=2 * half_w,
+                             mesh_size=min(size or math.inf, min(2 * half_b, fill) / 2),
+                             model=model)
+    except SceneError:
+        return None
+    x, y = [p[0] for p in points], [p[1] for p in points]
+    area = 0.5 * abs(sum(x[i] * y[(i + 1) % n] - x[(i + 1) % n] * y[i] for i in range(n)))
+    if abs(area - geometry.area) > 1e-6 * geometry.area:
+        return None
+    return geometry

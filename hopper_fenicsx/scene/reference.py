@@ -133,7 +133,12 @@ def render() -> str:
             "condition and the keys it takes. The bin-hopper's boundaries are `bin_wall`, "
             "`hopper_wall`, `outlet` and `top`; the half and axisymmetric models add "
             "`symmetry` (kind `symmetry`, added when the scene does not name it), which the "
-            "full model does not have.", ""]
+            "full model does not have; each has the role of its name. A polygon's or a mesh "
+            "file's boundaries say theirs with `role` (`[boundaries.side] kind = \"friction\", "
+            "role = \"bin_wall\"`); a polygon that draws a bin-hopper (its outlet on y = 0 "
+            "centred on x = 0, vertical bin walls, straight hopper walls between them) gets "
+            "the design report too, its dimensions read off the role-tagged edges "
+            "(examples/paper_silo_polygon.toml).", ""]
     for kind, cls in spec.BOUNDARY_KINDS.items():
         meaning = cls.FIELD_DOC["kind"][1]
         out += [f"### kind = \"{kind}\"", "", f"{meaning[0].upper()}{meaning[1:]}.", ""]

@@ -18,7 +18,8 @@ import numpy as np
 
 from hopper_fenicsx.errors import SceneError
 from hopper_fenicsx.scene.expressions import constant_or_parse
-from hopper_fenicsx.scene.geometry import DEFAULT_MESHES, MAX_CELLS, BinHopper, estimated_cells
+from hopper_fenicsx.scene.geometry import (DEFAULT_MESHES, MAX_CELLS, NO_ROLE, ROLES, BinHopper,
+                                           estimated_cells, polygon_bin_hopper)
 from hopper_fenicsx.materials import interface as materials
 
 PACKAGE_DIR = Path(__file__).resolve().parents[1]
@@ -516,6 +517,7 @@ class Rigid:
     """v = 0 (a closed gate, a clamped wall)."""
     FIELD_DOC = {"kind": ('"rigid"', "v = 0 (a closed gate, a clamped wall)")}
     kind: str = "rigid"
+    role: str = ""  # what it is to the silo (ROLES); "": its name's, if a role's
 
 
 @dataclass(frozen=True)
@@ -527,6 +529,7 @@ class Velocity:
     }
     value: tuple = (0.0, 0.0)
     kind: str = "velocity"
+    role: str = ""  # what it is to the silo (ROLES); "": its name's, if a role's
 
 
 @dataclass(frozen=True)
@@ -543,6 +546,7 @@ class Traction:
     pressure: float | str = 0.0
     vector: tuple = (0.0, 0.0)
     kind: str = "traction"
+    role: str = ""  # what it is to the silo (ROLES); "": its name's, if a role's
 
 
 @dataclass(frozen=True)
@@ -557,6 +561,7 @@ class Slip:
     }
     normal_velocity: float | str = 0.0
     kind: str = "slip"
+    role: str = ""  # what it is to the silo (ROLES); "": its name's, if a role's
 
 
 @dataclass(frozen=True)
@@ -565,6 +570,7 @@ class Symmetry:
     FIELD_DOC = {"kind": ('"symmetry"', "a symmetry line (or a round silo's axis): v.n = 0, "
                                       "no friction")}
     kind: str = "symmetry"
+    role: str = ""  # what it is to the silo (ROLES); "": its name's, if a role's
 
 
 @dataclass(frozen=True)
@@ -579,14 +585,25 @@ class Friction:
     mu_w: float = 0.4
     normal_velocity: float | str = 0.0
     kind: str = "friction"
+    role: str = ""  # what it is to the silo (ROLES); "": its name's, if a role's
 
 
 BOUNDARY_KINDS = {cls.kind: cls for cls in (Rigid, Velocity, Traction, Slip, Symmetry, Friction)}
+for _kind in BOUNDARY_KINDS.values():  # every kind takes a role (Scene.roles)
+    _kind.FIELD_DOC["role"] = (
+        ", ".join(f'"{role}"' for role in ROLES) + f', "{NO_ROLE}"; "": the name\'s',
+        "what the boundary is to the silo, whatever its name: the design report, Figs. 3-4, "
+        "history.csv's discharge_rate (the outlet's) and inflow_rate (the top's) and the "
+        "flow pattern find the walls by role. Unset, a boundary named after a role has it; "
+        "one role a boundary. The bin-hopper's boundaries have their names' roles, which a "
+        "role key may only repeat")
 BoundarySpec = typing.Union[Rigid, Velocity, Traction, Slip, Symmetry, Friction]
 
 
 def _validate_boundary(name: str, spec) -> None:
     where = f"boundaries.{name}"
+    _require(spec.role in ROLES + (NO_ROLE, ""), f"{where}.role",
+             f"'{spec.role}' is not one of {', '.join(ROLES + (NO_ROLE,))}")
     if isinstance(spec, Friction):
         _require(spec.mu_w >= 0, f"{where}.mu_w", f"wall friction must be >= 0, got {spec.mu_w}")
     if isinstance(spec, Velocity):
@@ -656,6 +673,7 @@ class Scene:
                      or isinstance(self.boundaries["symmetry"], Symmetry),
                      "boundaries.symmetry", "the axis of an axisymmetric section is a "
                      "symmetry line (v_r = 0): its kind is \"symmetry\"")
+        self.roles()  # an unknown role, a role given twice, or one the geometry fixes
         if self.geometry.axisymmetric and self.mesh.polygon:
             _require(min(x for x, _ in self.mesh.polygon) >= 0.0, "mesh.polygon",
                      "an axisymmetric section lies at x = r >= 0 (x is the radius)")
@@ -667,6 +685,69 @@ class Scene:
 
     def replace(self, **changes) -> "Scene":
         return dataclasses.replace(self, **changes)
+
+    # --- roles ---------------------------------------------------------------------------
+    @property
+    def is_bin_hopper(self) -> bool:
+        """Whether the mesh is the [geometry] bin-hopper's (no file, script or polygon)."""
+        return not (self.mesh.file or self.mesh.script or self.mesh.polygon)
+
+    def roles(self) -> dict:
+        """Role -> boundary name, of the boundaries that have a role (scene.geometry.ROLES).
+
+        The bin-hopper's boundaries have the roles its geometry gives them (each its
+        name's); a `role` key there may only repeat it. Any other scene's boundary has its
+        `role` key's, or else its name's if that is a role's (`role = "none"`: none).
+        SceneError on boundaries.NAME.role for a role two boundaries claim."""
+        fixed = self.geometry.boundary_roles if self.is_bin_hopper else None
+        out = {}
+        for name, spec in self.boundaries.items():
+            where = f"boundaries.{name}.role"
+            if fixed is not None:
+                role = fixed.get(name)
+                _require(spec.role in ("", role or NO_ROLE), where, "the bin-hopper's "
+                         f"boundaries have their roles from the geometry: '{name}' is "
+                         f"{role or 'none'}")
+            elif spec.role:
+                role = None if spec.role == NO_ROLE else spec.role
+            else:
+                role = name if name in ROLES else None
+            if role is None:
+                continue
+            _require(role not in out, where, f"boundaries.{out.get(role)} has the role "
+                     f"'{role}' already: one boundary a role (a boundary named after a role "
+                     "has it unless its role key says another, or \"none\")")
+            out[role] = name
+        return out
+
+    def boundary_with_role(self, role: str) -> str | None:
+        """The name of the boundary that is `role` (one of ROLES) to the silo, or None."""
+        if role not in ROLES:
+            raise ValueError(f"unknown role {role!r} (known: {', '.join(ROLES)})")
+        return self.roles().get(role)
+
+    def role_of(self, name: str) -> str | None:
+        """The role of boundary `name`, or None."""
+        return {n: r for r, n in self.roles().items()}.get(name)
+
+    def wall_friction(self, role: str) -> float:
+        """mu_w of the boundary that has `role` (0 where none does, or it does not rub)."""
+        name = self.boundary_with_role(role)
+        return float(getattr(self.boundaries.get(name), "mu_w", 0.0) or 0.0)
+
+    def silo_geometry(self) -> BinHopper | None:
+        """The bin-hopper's dimensions the design check and the closed-form references
+        need: the [geometry] table's for the bin-hopper; read off the role-tagged edges of
+        a polygon that draws one (`geometry.polygon_bin_hopper` states the rule); None for
+        a mesh file or script, or a polygon that is no bin-hopper."""
+        if self.is_bin_hopper:
+            return self.geometry
+        if not self.mesh.polygon:
+            return None
+        roles = self.roles()
+        edge_roles = [{n: r for r, n in roles.items()}.get(name) for name in self.mesh.edges]
+        return polygon_bin_hopper(self.mesh.polygon, edge_roles, self.geometry.axisymmetric,
+                                  self.mesh.size)
 
     # --- mesh ----------------------------------------------------------------------------
     def stored_mesh_name(self) -> str | None:
@@ -694,7 +775,8 @@ class Scene:
             out[section] = dataclasses.asdict(getattr(self, section))
         out["mesh"]["parameters"] = self.mesh.arguments  # written as [mesh.parameters]
         out["material"]["viscous_parameters"] = self.material.viscous_arguments
-        out["boundaries"] = {n: dataclasses.asdict(s) for n, s in self.boundaries.items()}
+        out["boundaries"] = {n: {k: v for k, v in dataclasses.asdict(s).items()
+                                 if k != "role" or v} for n, s in self.boundaries.items()}
         return out
 
     def to_toml(self) -> str:

@@ -15,7 +15,9 @@ What EN 1991-4 is taken to say (mean characteristic values, no partial factors):
 The computed pressures are the wall facets' means (`p_n_facet`): the filling state is the
 run's at rest (a fill's last output, a discharge's t = 0), the discharge state the largest
 value each station reaches over the discharge's output times after t = 0 (EN's discharge
-pressures are an envelope). Pure NumPy on the wall rows: no dolfinx.
+pressures are an envelope). The walls are found by role (Scene.boundary_with_role), the
+dimensions in Scene.silo_geometry: a polygon that draws a bin-hopper with its edges' roles
+declared gets the same report as the built-in one. Pure NumPy on the wall rows: no dolfinx.
 """
 from __future__ import annotations
 
@@ -24,6 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
 from hopper_fenicsx.silo import references
 from hopper_fenicsx.silo.wall_measures import CORNER, wall_profile
 
@@ -44,7 +47,7 @@ def discharge_factor(slenderness: float) -> float:
 
 @dataclass(frozen=True)
 class Zone:
-    wall: str
+    wall: str  # the wall's role (BIN_WALL, HOPPER_WALL), whatever the boundary's name
     name: str
     y_low: float
     y_high: float
@@ -67,13 +70,16 @@ class DesignCheck:
 
     def __init__(self, scene, wall_rows: list[dict]):
         self.scene = scene
-        g, m = scene.geometry, scene.material
+        self.geometry = g = scene.silo_geometry()
+        m = scene.material
+        # The boundary names of the two walls (the rows' "wall"): asked by role.
+        self.names = {role: scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL)}
         self.round = g.axisymmetric
         self.K = references.en1991_lateral_pressure_ratio(m.phi)
         self.slenderness = g.fill_height / g.bin_width
         self.C_h = discharge_factor(self.slenderness)
-        self.mu_bin = _mu_w(scene, "bin_wall")
-        self.mu_hopper = _mu_w(scene, "hopper_wall")
+        self.mu_bin = scene.wall_friction(BIN_WALL)
+        self.mu_hopper = scene.wall_friction(HOPPER_WALL)
         times = sorted({float(r["time"]) for r in wall_rows})
         self.discharges = not scene.loading.quasi_static and len(times) > 1
         self.filling_time = times[0] if self.discharges else times[-1]
@@ -89,14 +95,14 @@ class DesignCheck:
 
     # --- EN 1991-4 ------------------------------------------------------------------------
     def en_bin(self, y, discharge: bool = False) -> np.ndarray:
-        g, m = self.scene.geometry, self.scene.material
+        g, m = self.geometry, self.scene.material
         p = references.janssen_pressure(g.top_y - np.asarray(y, float), m.rho,
                                         self.scene.loading.gravity, g.hydraulic_radius,
                                         self.mu_bin, self.K)
         return self.C_h * p if discharge else p
 
     def en_hopper(self, y, discharge: bool = False) -> np.ndarray:
-        g, m = self.scene.geometry, self.scene.material
+        g, m = self.geometry, self.scene.material
         curves = references.hopper_reference_pressures(
             y, bin_width=g.bin_width, outlet_width=g.outlet_width, half_angle=g.half_angle,
             fill_height=g.fill_height, rho=m.rho, g=self.scene.loading.gravity, phi=m.phi,
@@ -106,7 +112,7 @@ class DesignCheck:
 
     # --- computed -------------------------------------------------------------------------
     def profile(self, wall: str, discharge: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """(y, p_n) of the filling state, or the discharge envelope (NaN without one).
+        """(y, p_n) of the wall with role `wall` (BIN_WALL, HOPPER_WALL): the filling state, or the discharge envelope (NaN without one).
         Kept once made: the zones, the switch, the overpressure and the figure all read
         the same profiles, and an envelope walks every output time's rows."""
         key = (wall, discharge)
@@ -115,24 +121,25 @@ class DesignCheck:
         return self._profiles[key]
 
     def _profile(self, wall: str, discharge: bool) -> tuple[np.ndarray, np.ndarray]:
-        y, p, _ = wall_profile(self.rows, wall, self.filling_time)
+        name = self.names[wall]
+        y, p, _ = wall_profile(self.rows, name, self.filling_time)
         if not discharge:
             return y, p
         if not self.discharge_times:
             return y, np.full_like(p, np.nan)
         envelope = np.full_like(p, -np.inf)
         for t in self.discharge_times:
-            y_t, p_t, _ = wall_profile(self.rows, wall, t)
+            y_t, p_t, _ = wall_profile(self.rows, name, t)
             if len(y_t) == len(y) and np.allclose(y_t, y):
                 envelope = np.maximum(envelope, p_t)
         return y, envelope
 
     def zones(self) -> list[Zone]:
-        g = self.scene.geometry
+        g = self.geometry
         H, top = g.transition_y, g.top_y
         out = []
-        walls = (("bin_wall", BIN_ZONES, H, top, self.en_bin),
-                 ("hopper_wall", HOPPER_ZONES, 0.0, H, self.en_hopper))
+        walls = ((BIN_WALL, BIN_ZONES, H, top, self.en_bin),
+                 (HOPPER_WALL, HOPPER_ZONES, 0.0, H, self.en_hopper))
         for wall, names, low, high, en in walls:
             y, filling = self.profile(wall)
             _, discharge = self.profile(wall, discharge=True)
@@ -152,7 +159,7 @@ class DesignCheck:
         """(computed, EN, height): the largest discharge pressure on the hopper wall within
         SWITCH_BAND of its height below the transition, without the CORNER share of the wall
         next to it (see `corner`), against EN's F_e p_vft there."""
-        H = self.scene.geometry.transition_y
+        H = self.geometry.transition_y
         en = float(self.en_hopper(np.array([H]), discharge=True)[0])
         computed, y = self._largest((1 - SWITCH_BAND) * H, self.corner_low)
         return computed, en, y
@@ -166,17 +173,17 @@ class DesignCheck:
         the corner node slides at 1% of its neighbour's speed, its facet's mean is 179, 175
         and 193 kPa at h = 0.05, 0.03 and 0.02 against 79-111 kPa just below): no
         resultant in the limit, so not the design's switch pressure."""
-        return self._largest(self.corner_low, self.scene.geometry.transition_y + 1e-9)
+        return self._largest(self.corner_low, self.geometry.transition_y + 1e-9)
 
     @property
     def corner_low(self) -> float:
         """The lower end (y) of the hopper wall's CORNER share next to the transition."""
-        return (1 - CORNER) * self.scene.geometry.transition_y
+        return (1 - CORNER) * self.geometry.transition_y
 
     def _largest(self, low: float, high: float) -> tuple[float, float]:
         """(the discharge envelope's largest value, its y) over hopper stations with low <=
         y < high; NaNs without a discharge or a station there."""
-        y, envelope = self.profile("hopper_wall", discharge=True)
+        y, envelope = self.profile(HOPPER_WALL, discharge=True)
         band = (y >= low) & (y < high)
         if not band.any() or not np.isfinite(envelope[band]).any():
             return math.nan, math.nan
@@ -184,9 +191,9 @@ class DesignCheck:
         return float(envelope[i]), float(y[i])
 
     def overpressure(self) -> dict:
-        """wall -> (y, computed discharge / filling, EN's factor at y)."""
+        """wall's role -> (y, computed discharge / filling, EN's factor at y)."""
         out = {}
-        for wall, en in (("bin_wall", self.en_bin), ("hopper_wall", self.en_hopper)):
+        for wall, en in ((BIN_WALL, self.en_bin), (HOPPER_WALL, self.en_hopper)):
             y, filling = self.profile(wall)
             _, discharge = self.profile(wall, discharge=True)
             with np.errstate(divide="ignore", invalid="ignore"):
@@ -200,7 +207,7 @@ class DesignCheck:
         return "plane silo: plane bin (hydraulic radius B/2), wedge hopper (S = 1)"
 
     def markdown(self) -> str:
-        g, m = self.scene.geometry, self.scene.material
+        g, m = self.geometry, self.scene.material
         lines = [f"# Design report: {self.scene.name}", "",
                  f"The computed wall pressures against EN 1991-4 ({self.forms_used()}). "
                  "Mean characteristic values, no partial factors, no patch loads; "
@@ -291,10 +298,6 @@ def flow_section(flow: dict | None) -> str:
     return "\n".join(lines + [""])
 
 
-def _mu_w(scene, wall: str) -> float:
-    return float(getattr(scene.boundaries.get(wall), "mu_w", 0.0) or 0.0)
-
-
 def _kpa(value: float) -> str:
     return f"{value / 1e3:.2f}" if math.isfinite(value) else "-"
 
@@ -304,8 +307,9 @@ def _ratio(value: float) -> str:
 
 
 def applies(scene) -> bool:
-    """A report needs the scene's bin-hopper (not a mesh of the user's) with both walls."""
-    mesh = scene.mesh
-    return (not (mesh.file or mesh.script or mesh.polygon)
-            and {"bin_wall", "hopper_wall"} <= set(scene.boundaries)
+    """A report needs the bin-hopper's dimensions (Scene.silo_geometry: the [geometry]
+    table's, or those a polygon's role-tagged edges draw; not a mesh file's or script's),
+    a boundary with the bin wall's role and one with the hopper wall's, and phi > 0."""
+    return (scene.silo_geometry() is not None
+            and all(scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL))
             and scene.material.phi > 0)

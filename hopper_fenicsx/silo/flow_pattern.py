@@ -29,6 +29,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from hopper_fenicsx.platform import compat
+from hopper_fenicsx.scene.geometry import HOPPER_WALL, OUTLET
 # The share of the hopper wall's length next to each end that the sliding test leaves out.
 from hopper_fenicsx.silo.wall_measures import CORNER
 
@@ -42,17 +43,20 @@ NO_ZONE = 1e-3
 def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
     """{"pattern", "outlet_speed", "stagnant_share", "stagnant_y", "wall_sliding_share",
     "wall_stuck_y"} of the committed state; None where the scene has no hopper wall or
-    outlet, or nothing flows out. `wall_rows`: the stations of the state (one time; rank
+    outlet (by role: Scene.boundary_with_role), or no bin-hopper geometry, or nothing flows
+    out. `wall_rows`: the stations of the state (one time; rank
     0's, as the run gathers them)."""
     scene = problem.scene
     ctx = problem.ctx
-    if "outlet" not in ctx.boundary_ids or "hopper_wall" not in ctx.boundary_ids:
+    outlet, hopper_wall = (scene.boundary_with_role(r) for r in (OUTLET, HOPPER_WALL))
+    geometry = scene.silo_geometry()
+    if outlet not in ctx.boundary_ids or hopper_wall not in ctx.boundary_ids or geometry is None:
         return None
     comm = problem.comm
     rho = scene.material.rho
     outlet_area = ctx.around * comm.allreduce(dolfinx.fem.assemble_scalar(
-        dolfinx.fem.form(1.0 * ctx.ds("outlet"))), op=MPI.SUM)
-    speed_out = problem.mass_flux("outlet") / (rho * outlet_area)
+        dolfinx.fem.form(1.0 * ctx.ds(outlet))), op=MPI.SUM)
+    speed_out = problem.mass_flux(outlet) / (rho * outlet_area)
     if not speed_out > 0:
         return None
     threshold = STAGNANT_SHARE * speed_out
@@ -65,7 +69,7 @@ def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
     midpoints = compat.eval_expression(dolfinx.fem.Expression(
         ufl.SpatialCoordinate(mesh), centre), mesh, cells).reshape(-1, 2)
     volume = _cell_volumes(ctx)[:len(cells)]
-    hopper = midpoints[:, 1] < scene.geometry.transition_y
+    hopper = midpoints[:, 1] < geometry.transition_y
     stagnant = hopper & (speed < threshold)
     total = comm.allreduce(float(volume[hopper].sum()), op=MPI.SUM)
     still = comm.allreduce(float(volume[stagnant].sum()), op=MPI.SUM)
@@ -74,7 +78,7 @@ def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
     stagnant_share = still / total if total > 0 else 0.0
 
     sliding_share, stuck_y = comm.bcast(
-        _wall_sliding(wall_rows, threshold) if comm.rank == 0 else None, root=0)
+        _wall_sliding(wall_rows, hopper_wall, threshold) if comm.rank == 0 else None, root=0)
     mass = sliding_share == 1.0 and stagnant_share < NO_ZONE
     return {
         "pattern": "mass flow" if mass else "funnel flow",
@@ -102,12 +106,13 @@ def _cell_volumes(ctx) -> np.ndarray:
     return owned
 
 
-def _wall_sliding(wall_rows: list[dict], threshold: float):
-    """(share of the hopper wall's length that slides, [y_low, y_high] of its stations that
-    do not, or None). Each side of a full model is its own wall line."""
+def _wall_sliding(wall_rows: list[dict], hopper_wall: str, threshold: float):
+    """(share of the hopper wall's (the boundary `hopper_wall`'s) length that slides,
+    [y_low, y_high] of its stations that do not, or None). Each side of a full model is its
+    own wall line."""
     total, sliding, stuck = 0.0, 0.0, []
     for side in (-1.0, 1.0):
-        wall = sorted((r for r in wall_rows if r["wall"] == "hopper_wall"
+        wall = sorted((r for r in wall_rows if r["wall"] == hopper_wall
                        and np.sign(float(r["x"]) or 1.0) == side), key=lambda r: r["s"])
         if not wall:
             continue

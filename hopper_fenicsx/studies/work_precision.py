@@ -46,6 +46,7 @@ from pathlib import Path
 import numpy as np
 
 from hopper_fenicsx.errors import SceneError, SolverError
+from hopper_fenicsx.scene.geometry import BIN_WALL
 from hopper_fenicsx.scene.spec import load_scene
 from hopper_fenicsx.outputs import known_errors
 from hopper_fenicsx.outputs import time_error
@@ -228,15 +229,16 @@ def discharged_mass(history: list[dict]) -> float:
 def janssen_model_error(rows: list[dict], scene) -> float:
     """The filled state (t = 0) against Janssen over 25-75% of the fill's depth (bin wall)."""
     from hopper_fenicsx.silo.references import janssen_pressure
-    geometry, material = scene.geometry, scene.material
-    wall = [r for r in rows if r["wall"] == "bin_wall" and abs(r["time"]) < 1e-12]
-    if not wall or "bin_wall" not in scene.boundaries:
+    geometry, material = scene.silo_geometry(), scene.material
+    name = scene.boundary_with_role(BIN_WALL)
+    wall = [r for r in rows if r["wall"] == name and abs(r["time"]) < 1e-12]
+    if not wall or name is None or geometry is None:
         return math.nan
     y = np.array([r["y"] for r in wall])
     p = np.array([r["p_n_facet"] for r in wall])
     depth = geometry.top_y - y
     band = (depth >= 0.25 * geometry.fill_height) & (depth <= 0.75 * geometry.fill_height)
-    mu_w = getattr(scene.boundaries["bin_wall"], "mu_w", 0.0)
+    mu_w = scene.wall_friction(BIN_WALL)
     janssen = janssen_pressure(depth[band], material.rho, scene.loading.gravity,
                                geometry.hydraulic_radius, mu_w, material.lateral_pressure_ratio)
     return float(np.max(np.abs(p[band] - janssen) / janssen))
