@@ -249,11 +249,15 @@ def polygon_bin_hopper(vertices, roles, axisymmetric: bool = False,
            for x, y in hoppers):
         return None
     model = "axisymmetric" if axisymmetric else ("half" if sectioned else "full")
-    fill = top - H
+
+    def clean(value):  # 12 digits: a half-angle of 30, not 29.999999999999996
+        return float(f"{value:.12g}")
+
+    fill = clean(top - H)
     try:
-        geometry = BinHopper(bin_width=2 * half_b, fill_height=fill,
-                             half_angle=math.degrees(math.atan(slope)),
-                             outlet_width=2 * half_w,
+        geometry = BinHopper(bin_width=clean(2 * half_b), fill_height=fill,
+                             half_angle=clean(math.degrees(math.atan(slope))),
+                             outlet_width=clean(2 * half_w),
                              mesh_size=min(size or math.inf, min(2 * half_b, fill) / 2),
                              model=model)
     except SceneError:
