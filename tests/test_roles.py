@@ -8,8 +8,10 @@ mesh: the bin-hopper is meshed under a size field, the polygon by its points' si
 (at 0.1 m: 327 and 328 nodes). So what is compared is what does not depend on the mesh's
 nodes, at a tolerance: every number of report.md's design check within 2% (and of its
 flow pattern what is no count of stations: test_the_same_design_report), the walls' facet-mean
-pressure profiles (by arc length, as the work-precision study compares runs) within 2% of
-their largest value away from the corners, the discharge rate within 2% of its largest.
+pressure profiles (by arc length, as the work-precision study compares runs) within 0.5%
+of their largest value away from the corners, the discharge rate within 0.5% of its
+largest (measured: 0.1% and 0.05%; the report's pressures 0.3%, a ratio printed to two
+decimals by its last digit).
 The dimensions the design check reads off the polygon's role-tagged edges are the
 built-in's exactly. And the roles' validation: an unknown role or one given twice is a
 one-line error on boundaries.NAME.role, exit 2.
@@ -28,7 +30,8 @@ from hopper_fenicsx.silo.wall_measures import compare_profiles, wall_profiles
 ROOT = Path(__file__).resolve().parents[1]
 POLYGON = ROOT / "examples" / "paper_silo_polygon.toml"
 SHORT = ["time.t_end=0.02", "output.times=[0.01, 0.02]", "output.xdmf=false"]
-TOL = 0.02
+TOL = 0.02  # the report's numbers
+CLOSE = 0.005  # the profiles and the rate (measured: 0.1% and 0.05%)
 
 
 @pytest.fixture(scope="module")
@@ -124,8 +127,8 @@ def test_the_same_wall_pressure_profiles(runs):
         a, b = wall_profiles(rows["builtin"], t), wall_profiles(rows["polygon"], t)
         for role, name in (("bin_wall", "side"), ("hopper_wall", "cone")):
             error = compare_profiles(b[name], a[role])
-            assert error["profile"] < TOL, (t, role, error)
-            assert error["resultant_normal"] < TOL, (t, role, error)
+            assert error["profile"] < CLOSE, (t, role, error)
+            assert error["resultant_normal"] < CLOSE, (t, role, error)
 
 
 def test_the_same_figures_and_discharge_rate(runs):
@@ -138,4 +141,4 @@ def test_the_same_figures_and_discharge_rate(runs):
     a = np.array([h["discharge_rate"] for h in history["builtin"]])
     b = np.array([h["discharge_rate"] for h in history["polygon"]])
     assert len(a) == len(b) and a[-1] > 0
-    np.testing.assert_allclose(b, a, atol=TOL * np.abs(a).max())
+    np.testing.assert_allclose(b, a, atol=CLOSE * np.abs(a).max())
