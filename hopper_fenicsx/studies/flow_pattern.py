@@ -62,9 +62,11 @@ def run_point(point: Point, directory: Path, t_end: float = T_END, comm=MPI.COMM
     """Run one point into directory/runs/NAME and fill in its pattern."""
     from hopper_fenicsx.errors import SceneError, SolverError
     from hopper_fenicsx import load_scene, run_scene
+    from hopper_fenicsx.scene.geometry import HOPPER_WALL
+    hopper_wall = load_scene("discharge").boundary_with_role(HOPPER_WALL)
     scene = load_scene("discharge", [
         f"geometry.model={point.model}", f"geometry.half_angle={point.half_angle:g}",
-        f"boundaries.hopper_wall.mu_w={point.mu_w:g}", f"time.t_end={t_end:g}",
+        f"boundaries.{hopper_wall}.mu_w={point.mu_w:g}", f"time.t_end={t_end:g}",
         "output.times=[]", "output.xdmf=false", "output.figures=false"])
     try:
         result = run_scene(scene, directory / "runs" / point.name, comm, quiet=True)

@@ -113,9 +113,14 @@ def _cases() -> list[Case]:
     for mu in ("0", "10", "1e4", "1e5"):
         add(f"discharge viscosity={mu}", "discharge", f"material.viscosity={mu}",
             group="viscosity")
+    # The discharge's walls by role (Scene.boundary_with_role), whatever they are named.
+    from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
+    from hopper_fenicsx.scene.spec import load_scene
+    discharge = load_scene("discharge")
+    walls = [discharge.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL)]
     for mu_w in ("0", "0.1", "0.8", "1.5"):
-        add(f"discharge mu_w={mu_w}", "discharge", f"boundaries.bin_wall.mu_w={mu_w}",
-            f"boundaries.hopper_wall.mu_w={mu_w}", group="wall friction")
+        add(f"discharge mu_w={mu_w}", "discharge",
+            *(f"boundaries.{wall}.mu_w={mu_w}" for wall in walls), group="wall friction")
     for angle in ("10", "45", "70"):
         add(f"discharge half_angle={angle}", "discharge", f"geometry.half_angle={angle}",
             group="geometry")
