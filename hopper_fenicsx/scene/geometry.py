@@ -225,7 +225,7 @@ def polygon_bin_hopper(vertices, roles, axisymmetric: bool = False,
     def corners(role):
         return [p for i in range(n) if roles[i] == role for p in (points[i], points[(i + 1) % n])]
 
-    bins, hoppers, outlets = corners("bin_wall"), corners("hopper_wall"), corners("outlet")
+    bins, hoppers, outlets = corners(BIN_WALL), corners(HOPPER_WALL), corners(OUTLET)
     if not (bins and hoppers and outlets):
         return None
     x_min = min(x for x, _ in points)
