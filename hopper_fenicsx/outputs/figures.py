@@ -327,9 +327,9 @@ def planned_figures(scene, walls: list[str]) -> list[str]:
         return []
     names = ["wall_pressure.png"] if walls else []
     if not scene.loading.quasi_static:
-        names += [name for wall, name in (("bin_wall", "fig3_bin_wall.png"),
-                                          ("hopper_wall", "fig4_hopper_wall.png"))
-                  if wall in walls] + ["discharge_rate.png"]
+        names += [name for role, name in ((BIN_WALL, "fig3_bin_wall.png"),
+                                          (HOPPER_WALL, "fig4_hopper_wall.png"))
+                  if scene.boundary_with_role(role) in walls] + ["discharge_rate.png"]
     return names
 
 
