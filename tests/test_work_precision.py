@@ -6,13 +6,14 @@ import math
 import numpy as np
 import pytest
 
+from hopper_fenicsx.silo.wall_measures import GRID
 from hopper_fenicsx import SceneError
 from hopper_fenicsx.studies import work_precision as wp
 
 
 def outcome_with(profile, discharged=1.0, times=(0.1,)):
     """An Outcome whose one wall carries the profile p(s) (tau = p / 2) at `times`."""
-    s = np.linspace(0.0, 2.0, wp.GRID)
+    s = np.linspace(0.0, 2.0, GRID)
     p = profile(s)
     walls = {"wall": (s, p, 0.5 * p)}
     run = wp.Run(mesh_size=0.1, degree=2, dt=0.01, rtol=1e-8, mode="newton")

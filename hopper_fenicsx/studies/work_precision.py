@@ -50,7 +50,8 @@ from hopper_fenicsx.scene.geometry import BIN_WALL
 from hopper_fenicsx.scene.spec import load_scene
 from hopper_fenicsx.outputs import known_errors
 from hopper_fenicsx.outputs import time_error
-from hopper_fenicsx.silo.wall_measures import CORNER, compare_profiles, on_grid as _on_grid, wall_profiles
+from hopper_fenicsx.silo.wall_measures import (CORNER, compare_profiles, on_grid as _on_grid,
+                                              wall_profiles)
 
 FAMILIES = ("h", "P1", "dt", "rtol", "mode")
 
