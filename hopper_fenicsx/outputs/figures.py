@@ -86,16 +86,16 @@ def hopper_reference(scene, y) -> tuple[dict[str, np.ndarray], dict]:
 
 
 # --------------------------------------------------------------------------- plotting
-def _plt():
+def pyplot():
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     return plt
 
 
-def _save(fig, path: Path, title: str | None = None) -> Path:
+def save(fig, path: Path, title: str | None = None) -> Path:
     """Lay the figure out, write it and free it."""
-    plt = _plt()
+    plt = pyplot()
     if title:
         fig.suptitle(title)
     fig.tight_layout()
@@ -142,7 +142,7 @@ def _pressure_figure(path: Path, rows: list[dict], wall: str, times: list[float]
     The legend and the notes sit in a panel right of the plot, so that they never hide a
     curve.  y_marks: (label, y, "left"|"right", "above"|"below") dashed heights.
     """
-    plt = _plt()
+    plt = pyplot()
     from matplotlib import cm
 
     fig, (ax, side) = plt.subplots(1, 2, figsize=(10.5, 6.0),
@@ -208,7 +208,7 @@ def _pressure_figure(path: Path, rows: list[dict], wall: str, times: list[float]
     side.text(0.0, 0.0, "\n".join(lines), transform=side.transAxes, ha="left", va="bottom",
               fontsize=7.8, linespacing=1.45)
     fig.suptitle(title, fontsize=11)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_bin_wall(path: Path, wall_rows: list[dict], scene, times=None) -> Path:
@@ -281,7 +281,7 @@ def plot_discharge_rate(path: Path, history_rows: list[dict], scene) -> Path | N
     rows = [r for r in history_rows if _float(r.get("converged", 1)) != 0]
     skipped = len(history_rows) - len(rows)
     rows.sort(key=lambda r: _float(r["time"]))
-    plt = _plt()
+    plt = pyplot()
     fig, ax = plt.subplots(figsize=(7.4, 4.6))
     t = np.array([_float(r["time"]) for r in rows])
     styles = {"discharge_rate": ("C3", "o", "discharge through the outlet"),
@@ -300,7 +300,7 @@ def plot_discharge_rate(path: Path, history_rows: list[dict], scene) -> Path | N
         ax.annotate(f"{skipped} failed (non-converged) attempt(s) not shown", xy=(0.99, 0.02),
                     xycoords="axes fraction", ha="right", fontsize=7.5, color="0.35")
     ax.set_title(f"{scene.name}: discharge and inflow rates", fontsize=11)
-    return _save(fig, path)
+    return save(fig, path)
 
 
 def plot_discharge_figures(directory: Path, wall_rows: list[dict], history_rows: list[dict],
@@ -343,7 +343,7 @@ def write_run_figures(directory: Path, wall_rows: list[dict], history_rows: list
 
 def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
     """Normal pressure and wall shear against height on each wall; Janssen on the bin wall."""
-    plt = _plt()
+    plt = pyplot()
     # The bin wall and the hopper wall first (by role, whatever their names), then the rest.
     roles = (scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL))
     walls = [w for w in roles if w and any(r["wall"] == w for r in rows)]
@@ -398,132 +398,3 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
     fig.tight_layout()
     fig.savefig(path, dpi=130)
     plt.close(fig)
-
-
-# --------------------------------------------------------------------------- studies
-FAMILY_STYLE = {"h": ("tab:blue", "o", "mesh size, P2"), "P1": ("tab:cyan", "v", "mesh size, P1"),
-                "dt": ("tab:orange", "s", "time step"), "rtol": ("tab:green", "^", "rtol"),
-                "mode": ("tab:red", "D", "frozen Jacobian")}
-STUDY_MEASURES = (("segment_normal", "wall-segment normal force"),
-                  ("profile", "wall-pressure profile"))
-
-
-def _measured(rows, family, measure, knob):
-    members = sorted((r for r in rows if r["family"] == family and not r["reference"]
-                      and r["completed"] and np.isfinite(r.get(measure, np.nan))
-                      and r.get(measure, 0) > 0), key=lambda r: r[knob])
-    return members
-
-
-def plot_work_precision(path: Path, rows: list[dict]) -> Path:
-    """Error against wall time, log-log: a curve per knob family, the base run (the
-    scene's defaults) ringed; errors against each family's own reference."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
-    for ax, (measure, label) in zip(axes, STUDY_MEASURES):
-        for family, (colour, marker, name) in FAMILY_STYLE.items():
-            members = _measured(rows, family, measure, "wall_s")
-            if not members:
-                continue
-            ax.loglog([r["wall_s"] for r in members], [100 * r[measure] for r in members],
-                      marker=marker, color=colour, label=name, lw=1)
-        base = [r for r in rows if r["family"] in ("h", "dt") and not r["reference"]
-                and r.get("base") == 1 and np.isfinite(r.get(measure, np.nan))]
-        for r in base:
-            ax.loglog(r["wall_s"], 100 * r[measure], "o", ms=14, mfc="none", mec="k", zorder=5)
-        if base:
-            ax.plot([], [], "o", ms=10, mfc="none", mec="k", label="the default")
-        ax.set_xlabel("wall time of the run (s)")
-        ax.set_ylabel(f"error, {label} (% of the largest)")
-        ax.set_title(label)
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=8)
-    return _save(fig, path, "Work against precision (each family against its own finest run)")
-
-
-def plot_convergence(path: Path, rows: list[dict], orders: dict) -> Path:
-    """Error against mesh size and against dt, with the fitted slopes."""
-    plt = _plt()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
-    panels = ((axes[0], ("h", "P1"), "mesh_size", "mesh size h (m)"),
-              (axes[1], ("dt",), "dt", "time step dt (s)"))
-    for ax, families, knob, xlabel in panels:
-        for family in families:
-            colour, _, name = FAMILY_STYLE[family]
-            for (measure, label), marker in zip(STUDY_MEASURES, ("o", "s")):
-                members = _measured(rows, family, measure, knob)
-                if not members:
-                    continue
-                x = np.array([r[knob] for r in members])
-                y = np.array([100 * r[measure] for r in members])
-                ax.loglog(x, y, marker, color=colour, label=f"{label}, {name}")
-                order = orders.get((family, measure), np.nan)
-                if np.isfinite(order) and len(x) >= 2:
-                    c = np.exp(np.mean(np.log(y) - order * np.log(x)))
-                    xs = np.array([x.min(), x.max()])
-                    ax.loglog(xs, c * xs ** order, "-" if marker == "o" else "--",
-                              color=colour, lw=1)
-                    ax.annotate(f"slope {order:.2f}", (xs[1], c * xs[1] ** order),
-                                fontsize=7, color=colour, xytext=(4, 0),
-                                textcoords="offset points")
-        ax.set_xlabel(xlabel)
-        ax.set_ylabel("error (% of the largest)")
-        ax.grid(True, which="both", alpha=0.3)
-        ax.legend(fontsize=7)
-    return _save(fig, path, "Observed convergence (against the finest run of each family)")
-
-
-# --------------------------------------------------------------------------- design report
-def plot_design(path: Path, check) -> Path:
-    """figures/design.png of a design.DesignCheck: bin and hopper wall pressure against
-    height, computed (filling state, discharge envelope) over EN 1991-4's filling and
-    discharge pressures, and the discharge overpressure factor against height."""
-    plt = _plt()
-    scene = check.scene
-    g = check.geometry
-    fig, axes = plt.subplots(1, 3, figsize=(14, 5.2), gridspec_kw={"width_ratios": [1, 1, 0.9]})
-    panels = ((BIN_WALL, check.en_bin, (g.transition_y, g.top_y)),
-              (HOPPER_WALL, check.en_hopper, (0.0, g.transition_y)))
-    for ax, (wall, en, (low, high)) in zip(axes, panels):
-        y_en = np.linspace(low, high, 200)
-        ax.plot(en(y_en) / 1e3, y_en, "-", color="tab:blue", lw=1.3, label="EN filling")
-        ax.plot(en(y_en, discharge=True) / 1e3, y_en, "-", color="tab:red", lw=1.3,
-                label="EN discharge")
-        y, filling = check.profile(wall)
-        ax.plot(filling / 1e3, y, "o", ms=2.8, color="tab:blue",
-                label=f"computed filling (t = {check.filling_time:g} s)")
-        if check.discharge_times:
-            _, envelope = check.profile(wall, discharge=True)
-            ax.plot(envelope / 1e3, y, "s", ms=2.8, color="tab:red",
-                    label="computed discharge (envelope)")
-            switch, _, switch_y = check.switch() if wall == HOPPER_WALL else (np.nan,) * 3
-            if np.isfinite(switch):
-                ax.plot(switch / 1e3, switch_y, "*", ms=11, mfc="none", color="k",
-                        label=f"switch pressure ({switch / 1e3:.1f} kPa)")
-                ax.axhspan(check.corner_low, g.transition_y, color="0.85", zorder=0,
-                           label="corner, reported apart")
-        ax.set_xlabel("wall normal pressure $p_n$ (kPa)")
-        ax.set_ylabel("height y (m)")
-        ax.set_title(wall.replace("_", " "))
-        ax.grid(alpha=0.3)
-        ax.legend(fontsize=7.5, loc="best")
-    ax = axes[2]
-    if check.discharge_times:
-        factors = check.overpressure()
-        for wall, colour in ((BIN_WALL, "tab:green"), (HOPPER_WALL, "tab:purple")):
-            y, computed, en = factors[wall]
-            ax.plot(computed, y, ".", ms=3.5, color=colour,
-                    label=f"computed, {wall.replace('_', ' ')}")
-            ax.plot(en, y, "-", color=colour, lw=1.3, label=f"EN, {wall.replace('_', ' ')}")
-        ax.axvline(1.0, color="0.6", lw=0.8)
-        ax.legend(fontsize=7.5, loc="best")
-    else:
-        ax.text(0.5, 0.5, "no discharge in this run", ha="center", va="center",
-                transform=ax.transAxes, color="0.4")
-    ax.axhline(g.transition_y, color="0.7", lw=0.8, ls="--")
-    ax.set_xlabel("discharge / filling pressure")
-    ax.set_ylabel("height y (m)")
-    ax.set_title("overpressure factor")
-    ax.grid(alpha=0.3)
-    return _save(fig, path, f"{scene.name}: wall pressures against EN 1991-4 "
-                            f"({check.forms_used()})")

@@ -18,6 +18,6 @@ def write_report(directory: Path, scene, wall_rows: list[dict], figure: bool = T
     path.write_text(check.markdown() + flow_section(flow))
     written = [path]
     if figure:
-        from hopper_fenicsx.outputs.figures import plot_design  # matplotlib on use
+        from hopper_fenicsx.outputs.design_figure import plot_design  # matplotlib on use
         written.append(plot_design(Path(directory) / "figures" / "design.png", check))
     return written

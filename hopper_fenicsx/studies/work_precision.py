@@ -407,11 +407,11 @@ def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[di
     rows = table(runs, outcomes, base_key(spec, base), richardson)
     elapsed = time.perf_counter() - started
     if comm.rank == 0:
-        from hopper_fenicsx.outputs import figures
+        from hopper_fenicsx.studies import figures as study_figures
         from hopper_fenicsx.outputs import io
         io.write_csv(directory / "study.csv", list(rows[0]), rows)
-        figures.plot_work_precision(directory / "work_precision.png", rows)
-        figures.plot_convergence(directory / "convergence.png", rows, fits(rows))
+        study_figures.plot_work_precision(directory / "work_precision.png", rows)
+        study_figures.plot_convergence(directory / "convergence.png", rows, fits(rows))
         orders = {family: found[0] for family, found in richardson.items()}
         (directory / "report.md").write_text(report(spec, base, rows, outcomes, elapsed,
                                                     comm.size, orders))
