@@ -1,23 +1,11 @@
-"""The design report: a run's wall pressures against EN 1991-4's filling and discharge
-pressures, zone by zone, as a silo engineer reads them (`report.md`, `figures/design.png`).
+"""The design check: a run's wall pressures against EN 1991-4's filling and discharge
+pressures, zone by zone, as a silo engineer reads them (written by outputs.report).
 
-What EN 1991-4 is taken to say (mean characteristic values, no partial factors):
-- bin, filling: Janssen with K = 1.1 K0 = 1.1 (1 - sin phi) and the bin's hydraulic radius
-  A/U (B/2 for a plane bin, D/4 for a round one);
-- bin, discharge: the filling pressure times the discharge factor C_h: 1.15 for a slender
-  silo (fill height over bin width h/d >= 2), 1 + 0.15 (h/d - 1) for an intermediate one,
-  1 for a squat one (h/d <= 1); the patch loads are not part of this comparison;
-- hopper: F_f p_v filling and F_e p_v discharge, p_v the slice balance's mean vertical
-  stress from Janssen's at the transition, the wedge forms (S = 1) for a plane scene and the
-  conical ones (S = 2) for a round one; the bottom load magnifier C_b is taken as 1 (a
-  margin EN adds by action class, not a pressure the material makes).
-
-The computed pressures are the wall facets' means (`p_n_facet`): the filling state is the
-run's at rest (a fill's last output, a discharge's t = 0), the discharge state the largest
-value each station reaches over the discharge's output times after t = 0 (EN's discharge
-pressures are an envelope). The walls are found by role (Scene.boundary_with_role), the
-dimensions in Scene.silo_geometry: a polygon that draws a bin-hopper with its edges' roles
-declared gets the same report as the built-in one. Pure NumPy on the wall rows: no dolfinx.
+Janssen with K = 1.1 (1 - sin phi) and A/U in the bin, C_h by slenderness for discharge, the
+hopper's F_f and F_e with S = 1 (wedge) or 2 (cone); the computed pressures are the wall
+facets' means, the filling state at rest and the discharge state an envelope over the
+output times. Walls by role, dimensions from Scene.silo_geometry. Pure NumPy on the wall
+rows. What EN 1991-4 is taken to say: docs/silo-design.md, "The design check's definitions".
 """
 from __future__ import annotations
 

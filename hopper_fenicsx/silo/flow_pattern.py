@@ -1,23 +1,10 @@
 """The flow pattern read off a discharge's committed velocity: mass flow or funnel flow.
 
-EN 1991-4's distinction, made measurable:
-- mass flow: all the material in the hopper moves and the hopper wall slides along its
-  whole length;
-- funnel flow: a stagnant zone, material whose speed |v| is below STAGNANT_SHARE (1%) of
-  the outlet's mean speed, over part of the hopper.
-
-The outlet's mean speed is its mass rate over rho and its area (the whole outlet, 2 pi r
-around in a round silo). The stagnant zone is measured by the hopper's cells (those whose
-centroid lies below the transition), each at its centroid's speed, weighed by its volume
-(r dA in a round silo); the wall by its stations' sliding speed |v_t| against the same
-threshold, weighed by the length each station stands for. The CORNER share of the wall's
-length next to each end is left out: the corners it shares with the bin wall and the
-outlet are singular (the transition is re-entrant), and there a station or two below the
-transition stuck in runs whose wall otherwise slid from end to end (the round silo of the
-paper's dimensions at 2 s: 98.3% of the wall sliding, nothing at rest, its one stuck
-station 0.025 m along the wall from the transition, within the 0.04 m left out; a round
-silo of 1.6 m: 98.0%, stuck within 0.04 m of the 0.077 m left out). The stability atlas
-leaves out the same share for its pressure bound. Collective.
+Mass flow: the hopper wall slides along its whole length and nothing in the hopper moves
+slower than STAGNANT_SHARE (1%) of the outlet's mean speed; else funnel flow, with the
+stagnant zone's share of the hopper's volume and its extent. The CORNER share of the wall
+next to each end is left out (the singular corners). Collective. The measures and the runs
+behind the corner rule: docs/silo-design.md, "The flow pattern's definitions".
 """
 from __future__ import annotations
 

@@ -3,22 +3,10 @@ wall's friction, for the wedge (plane) and the cone (round) hopper.
 
     run.py study flow-pattern -o DIR [--quick] [--t-end T]
 
-From Python: `run_study(directory, half_angles, mu_ws, models)`.
-
-Each point is the paper's discharge (`discharge` scene, its defaults) with
-`geometry.half_angle` and `boundaries.hopper_wall.mu_w` set, run to `t_end` (0.2 s: the
-paper's hopper drains at a rate steady to 0.1% from 0.1 s on), its pattern read off the last state by
-`flow_pattern.py` (mass flow: the hopper wall slides along its whole length and nothing in
-the hopper is at rest). A point that does not complete is marked as such, with its reason.
-
-Outputs: `flow_pattern.csv` (a row a point), `flow_pattern.md`, `flow_pattern.png` (the
-points on the half-angle / wall-friction plane, a panel per hopper shape, with the
-reference boundary), each point's run under `runs/`.
-
-The reference drawn is Jenike's mass-flow bound for conical hoppers in Arnold and McLean's
-closed form (references.jenike_conical_bound), with the material's friction angle as the
-effective angle of internal friction. EN 1991-4's own chart (its Figure 3.5, cones and
-wedges) is not drawn: its curves are given as a figure, whose values are not to hand here.
+From Python: `run_study(directory, half_angles, mu_ws, models)`. Each point is the paper's
+discharge with the half-angle and the hopper wall's mu_w set, its pattern read off the last
+state (silo.flow_pattern), drawn against Jenike's conical bound (Arnold and McLean). What is
+and is not drawn: docs/silo-design.md, "The flow-pattern chart's definitions".
 """
 from __future__ import annotations
 

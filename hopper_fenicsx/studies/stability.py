@@ -3,37 +3,11 @@ with the default solver settings under a time and a memory limit, and classified
 
     run.py study stability -o DIR [--quick] [--jobs N] [--only NAME,...] [--set KEY=VALUE]
 
-`--set` changes the base scene of every case (before the case's own variation), e.g.
-`--set geometry.model=axisymmetric` for the round silo's atlas.
-
-From Python: `run_atlas(cases, directory)` with `CASES` (or `QUICK`).
-
-Each case is `run.py SCENE --set ...` in a process of its own (so that a crash, a hang or
-running out of memory is an outcome, not the end of the study). Outcomes:
-- `completed`: exit 0, and every number it wrote is finite;
-- `stopped`: exit 1 with the one-line diagnosis (step, time, reason) and the last good
-  state kept in DIR.failed;
-- `refused`: exit 2, a scene the program does not take (one line naming the field);
-- `non-finite`: exit 0 but a NaN or inf in an output;
-- `crashed`: any other exit or a traceback; `hung`: over the time limit; `out of memory`.
-Then checks of the physics that could fail, on what a completed case wrote:
-- `pressure_bound`: on the vertical walls (the bin's), the largest normal pressure over
-  rho g (depth below the fill's top), without the 5% of the wall next to each end: there
-  the horizontal stress is at most the vertical one (K <= 1) and wall friction only lowers
-  that below rho g z, so <= 1. A converging hopper wall has no such bound: it carries the
-  weight above it (all of it on frictionless walls) in a passive state, up to 3.6 times
-  rho g z in the atlas, and the facet at the transition's corner up to 5 times;
-- `kinetic`: the largest kinetic energy over W H (the fill's weight times the silo's
-  height: more than a total collapse could release) (<= 1);
-- `rate_sign`: the discharge rate never negative beyond 1e-3 of rho B sqrt(g B) (B the
-  outlet width: Beverloo's scale; an arch that holds rings elastically about zero);
-  `final_rate` the last one on that scale;
-- `equilibrium`: summary.json's equilibrium error (quasi-static scenes; < 1e-5: the step
-  viscosity's share of a rigid boundary's reaction, about 4e-6 of the weight at phi = 10,
-  is left out of the reactions, which are evaluated at the committed state).
-
-Outputs: `atlas.csv` (a row a case), `atlas.md`, `atlas.png` (the cases against outcome and
-run time), each case's output under `runs/`.
+From Python: `run_atlas(cases, directory)` with `CASES` (or `QUICK`). Each case runs in a
+process of its own, so a crash, a hang or running out of memory is an outcome: completed,
+stopped, refused, non-finite, crashed, hung, out of memory; then the physics checks of what
+a completed case wrote (pressure bound, kinetic energy, rate sign, equilibrium). Outcomes,
+checks and outputs are defined in docs/stability.md, "The atlas's definitions".
 """
 from __future__ import annotations
 

@@ -1,36 +1,13 @@
 """Work-precision study: what the wall pressures' error is, and what a given error costs.
 
     run.py study work-precision [SCENE] -o DIR [--study STUDY.toml] [--quick]
-    mpirun -n 2 /usr/bin/python3 run.py study work-precision -o results/work-precision
 
-From Python: `run_study(spec, directory, comm)` with `StudySpec` (or `load_study`).
-
-The scene (the discharge by default) runs over a window (t_end 0.3 s, outputs at 0.05, 0.1
-and 0.3 s) once for each setting of one knob, the others at their base values:
-
-- "h": the mesh size (P2), at the base dt; its reference is the finest mesh.
-- "P1": the mesh sizes again with P1 velocities, against the same P2 reference.
-- "dt": the time step, on the base mesh; its reference is the smallest dt.
-- "rtol": the nonlinear tolerance; its reference is the tightest (the solver's noise).
-- "mode": the paper's frozen Jacobian (with its Krylov acceleration) against Newton.
-
-So a family's error is one discretisation error with the others held: the spatial error at
-the base dt, the temporal error on the base mesh. The default's error is stated as both, and
-their sum bounds it. Error measures (each relative to the reference's largest value of that
-quantity on that wall, the larger over the output times, the two sides of a full model
-averaged first):
-
-- `profile_W`: RMS along wall W of the facet-mean normal pressure, without the 5% of the wall
-  next to each end (the singular corners, reported apart as `corner_W`);
-- `segment_normal_W`, `segment_shear_W`: the worst of the normal and shear forces on ten
-  equal segments of W (what a wall is designed to);
-- `resultant_normal_W`, `resultant_shear_W`: the force on the whole wall;
-- `discharge`: the mass discharged over the window;
-- `janssen_model` (a model error, not a discretisation error): the bin wall's filled
-  pressure against Janssen's over 25-75% of the depth, at t = 0.
-
-Outputs: `study.csv` (a row a run), `work_precision.png`, `convergence.png`, `report.md`,
-and each run's own output folder under `runs/`.
+From Python: `run_study(spec, directory, comm)` with `StudySpec` (or `load_study`). The
+scene runs over a window once for each setting of one knob (families h, P1, dt, rtol, mode),
+the others at their base values, so a family's error is one discretisation error with the
+others held. The error measures (profiles, segment forces, resultants, the discharged mass,
+Janssen's model error) and the outputs (study.csv, work_precision.png, convergence.png,
+report.md, runs/) are defined in docs/accuracy.md, "The work-precision study's definitions".
 """
 from __future__ import annotations
 
