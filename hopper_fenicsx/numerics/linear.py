@@ -12,7 +12,7 @@ from hopper_fenicsx.platform import compat
 
 # MUMPS's integer controls for every LU of the project (the step solver's, the tie
 # predictor's, the benchmarks' floor). ICNTL(8) = 0: no row and column scaling before the
-# factorisation; the rows are already of one scale (measurements: docs/solver-notes.md).
+# factorisation; the rows are already of one scale (measurements: docs/performance.md).
 MUMPS_ICNTL = {8: 0}
 
 

@@ -40,7 +40,7 @@ def line_search_for(spec, problem) -> str:
     """`spec.line_search` (the scene's SolverSpec) for a run of `problem`, with "auto"
     resolved: the critical-point search ("cp") for the dynamic steps that carry the dynamic
     step viscosity (steps longer than the paper's, where cp takes fewer iterations a step:
-    docs/solver-notes.md), backtracking ("bt") everywhere else."""
+    docs/performance.md), backtracking ("bt") everywhere else."""
     chosen = spec.line_search
     if chosen != "auto":
         return chosen
@@ -124,7 +124,7 @@ def _options(spec, force_scale: float = 1.0, line_search: str | None = None) -> 
     if spec.linear == "amg":
         # GMRES to 1e-6 (an inexact Newton step beyond 200 iterations; SNES's own test
         # decides). Trilinos ML where this PETSc has it, else GAMG with Chebyshev/Jacobi
-        # smoothing (their iteration counts: docs/solver-notes.md).
+        # smoothing (their iteration counts: docs/performance.md).
         amg = amg_preconditioner()
         defaults.update({"ksp_type": "gmres", "ksp_pc_side": "right", "ksp_rtol": 1e-6,
                          "ksp_max_it": 200, "ksp_gmres_restart": 200, "pc_type": amg,

@@ -245,7 +245,7 @@ class StepSolver:
         if mode == "frozen":
             return len(norms) <= 1  # the step's first iteration: at (v^n, s^n)
         # At a step's first iteration the matrix is the last step's: at its start v^n a
-        # fresh one contracts by no more (docs/solver-notes.md).
+        # fresh one contracts by no more (docs/performance.md).
         return len(norms) >= 2 and norms[-1] > self.spec.refresh_ratio * norms[-2]
 
     def _jacobian(self, snes, x, A, P):
@@ -287,7 +287,7 @@ class StepSolver:
         first = self._attempt(restart)
         # Iterations on a kept matrix: the step's first (on the last step's) and those after
         # a fast contraction. An attempt made almost wholly by fresh matrices is Newton's
-        # already: redoing it doubles its cost for the same path (docs/solver-notes.md).
+        # already: redoing it doubles its cost for the same path (docs/performance.md).
         kept = first.iterations - first.jacobian_assemblies
         # An attempt stopped on its budget is not redone either: the budget is what the
         # step at the shorter dt costs.

@@ -21,7 +21,7 @@ class TimeStepper:
     A step that doubled dt back gets an iteration budget (`iteration_budget`): the two
     steps at the shorter dt that it replaces take about twice the last step's iterations,
     so an attempt that has not converged in that many already costs more than they would;
-    it is stopped and halved like a failure (its measurements: docs/solver-notes.md).
+    it is stopped and halved like a failure (its measurements: docs/performance.md).
     """
 
     GROWN_BUDGET_FACTOR = 2  # times the last accepted step's iterations
@@ -67,7 +67,7 @@ class TimeStepper:
 
     def rejected(self, dt: float) -> bool:
         """Halve; False if dt was already at the floor. A step that fails right after dt
-        doubled back doubles the wait before the next doubling (docs/solver-notes.md)."""
+        doubled back doubles the wait before the next doubling (docs/performance.md)."""
         if self.just_grew:
             self.wait *= 2
         self.just_grew = False

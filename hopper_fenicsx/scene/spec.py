@@ -403,7 +403,7 @@ class SolverSpec:
     linear: str = "direct"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     # PETSc SNES line search: basic (none), bt, l2, cp, or "auto": bt, except cp on the
-    # dynamic steps that carry the dynamic step viscosity (docs/solver-notes.md says
+    # dynamic steps that carry the dynamic step viscosity (docs/performance.md says
     # what was measured). Backtracking on the residual norm is what the nonsmooth return
     # maps need (a full Newton step from the stress-free state overshoots the yield and
     # friction switches).
