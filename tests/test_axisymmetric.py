@@ -8,6 +8,7 @@ from mpi4py import MPI
 
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.model.state import quadrature_point_coordinates
 from hopper_fenicsx.silo.references import janssen_pressure
 from hopper_fenicsx.scene.spec import scene_from_dict
 
@@ -96,7 +97,7 @@ def test_lame_thick_cylinder(shared_dir, comm):
     components; the hoop stress at the bore (where it is largest) within 1% of its own."""
     result = run_scene(cylinder_scene(shared_dir), shared_dir / "lame", comm, quiet=True)
     problem = result.problem
-    points = problem._quadrature_point_coordinates()
+    points = quadrature_point_coordinates(problem)
     stress = problem.ctx.stress_n.x.array.reshape(-1, 4)[:len(points)]
     r = points[:, 0]
     sigma_r, sigma_t, sigma_z = lame(r)
@@ -132,7 +133,7 @@ def test_round_discharge_balances_momentum(shared_dir, comm):
         2 * np.pi * r * scene.material.rho * ufl.dot(problem.v, ctx.normal) * measure)),
         op=MPI.SUM)
     assert flux > 0
-    assert problem.mass_flux("outlet") == pytest.approx(flux, rel=1e-12)
+    assert problem.measures.mass_flux("outlet") == pytest.approx(flux, rel=1e-12)
 
 
 def test_round_fill_design_report(round_fill):

@@ -48,7 +48,7 @@ def step_solver(request, committed):
     mode = {"newton": dict(jacobian="newton", linear="direct"),
             "krylov": dict(jacobian="frozen", linear="krylov")}[request.param]
     problem.scene = problem.scene.replace(solver=dataclasses.replace(spec, **mode))
-    solver = StepSolver(problem, problem.scene.solver, force_scale=problem.weight())
+    solver = StepSolver(problem, problem.scene.solver, force_scale=problem.measures.weight())
     yield problem, solver
     solver.destroy()
     problem.scene = problem.scene.replace(solver=spec)
@@ -179,7 +179,7 @@ def test_apex_floor_is_the_only_inexactness_of_the_quasi_static_matrix(committed
     spec = problem.scene.solver
     problem.scene = problem.scene.replace(
         solver=dataclasses.replace(spec, jacobian="newton", linear="direct"))
-    solver = StepSolver(problem, problem.scene.solver, force_scale=problem.weight())
+    solver = StepSolver(problem, problem.scene.solver, force_scale=problem.measures.weight())
     try:
         x, speed = state(problem, solver)
         remainders = taylor_remainders(solver, x, smooth_field(problem, speed))

@@ -2,11 +2,12 @@
 out, the scene with that coefficient made tiny, and the same scene with everything kept
 (prune=False), give the pruned run's wall pressures to 1e-8 of their largest value, while
 the pruned run assembles fewer terms and smaller integrands and stores fewer values
-(Problem.footprint, counted over all ranks)."""
+(model.footprint, counted over all ranks)."""
 import numpy as np
 import pytest
 
 from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.model.footprint import footprint
 
 pytestmark = pytest.mark.parallel
 
@@ -84,7 +85,7 @@ def test_pruned_run_assembles_and_stores_less(runs, kind):
     stored values and no return map; frictionless walls 5 / 7 / 11 terms, 61 / 209 / 278
     residual UFL nodes, 74104 / 84000 / 89256 values; inviscid 9 / 10 / 12 terms, 239 /
     266 / 286 nodes; traction-free top 7 / 8 / 11 terms, 209 / 223 / 278 nodes."""
-    pruned, tiny, kept = (r.problem.footprint() for r in runs[kind])
+    pruned, tiny, kept = (footprint(r.problem) for r in runs[kind])
     for other in (tiny, kept):
         assert pruned["terms"] <= other["terms"]
         assert pruned["stored_values"] <= other["stored_values"]
@@ -103,7 +104,7 @@ def test_a_quasi_static_scene_compiles_no_inertia_and_does_no_transport(runs, co
     zero weight, the stress transport done and weighed by zero."""
     pruned, _, kept = runs["traction-free top"]
     assert {"inertia", "stress_transport"} <= set(pruned.summary["left_out"])
-    a, b = pruned.problem.footprint(), kept.problem.footprint()
+    a, b = footprint(pruned.problem), footprint(kept.problem)
     assert not a["stress_transport"] and b["stress_transport"]
     assert "inertia" not in pruned.problem.terms and "inertia" in kept.problem.terms
     assert a["stored_values"] < b["stored_values"]

@@ -226,11 +226,12 @@ def test_initial_velocity_round_trips():
 
 @pytest.mark.parallel
 def test_initial_velocity_is_applied(comm):
+    from hopper_fenicsx.model import state
     from hopper_fenicsx.model.problem import Problem
     scene = load_scene("fill", ["loading.quasi_static=false", 'initial.velocity=["0.1*y", 0]',
                                 "material.c=1000", "material.tension_cutoff=500"])
     problem = Problem(scene, comm)
-    problem.apply_initial_velocity()
+    state.apply_initial_velocity(problem)
     y = problem.ctx.V.tabulate_dof_coordinates()[:, 1]
     for function in (problem.v_n, problem.v):
         values = function.x.array.reshape(-1, 2)

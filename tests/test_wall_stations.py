@@ -2,7 +2,7 @@
 import numpy as np
 import pytest
 
-from hopper_fenicsx.outputs.io import _arc_lengths, _facet_means
+from hopper_fenicsx.model.measures import _arc_lengths, _facet_means
 
 
 def p2_wall(n_facets: int = 4, length: float = 1.0):

@@ -4,6 +4,8 @@ history, its outputs, its solver pieces), and every omission off `pruning.plan` 
 scene's field that decides it."""
 from __future__ import annotations
 
+from hopper_fenicsx.model import footprint as footprints
+from hopper_fenicsx.model import state as problem_state
 from hopper_fenicsx.model.problem import Problem
 from hopper_fenicsx.numerics import options as solver_options
 from hopper_fenicsx.outputs import run_folder
@@ -33,8 +35,8 @@ def describe(problem, preceding: str | None = None) -> str:
                      f"run.py {preceding} --explain shows it)")
     lines += ["", f"terms ({len(problem.terms)}):", *(f"  {name}" for name in problem.terms)]
     lines += ["", "fields held (owner.attribute: values per node or stress point):"]
-    lines += [f"  {name}: {_where(f, problem)}" for name, f in problem.held_functions().items()]
-    history, _ = problem.state()
+    lines += [f"  {name}: {_where(f, problem)}" for name, f in footprints.held_functions(problem).items()]
+    history, _ = problem_state.state(problem)
     lines += ["", "history (what a step leaves to the next; checkpointed):",
               *(f"  {name}" for name in history)]
     lines += ["", "boundaries:"]
@@ -44,7 +46,7 @@ def describe(problem, preceding: str | None = None) -> str:
                      f"{type(b).__name__}; {state}")
     lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in run_folder.files(problem))]
     lines += ["", "solver:", *(f"  {line}" for line in solver_options.describe(problem, problem.scene.solver))]
-    footprint = problem.footprint()
+    footprint = footprints.footprint(problem)
     lines += ["", f"footprint: {footprint['terms']} terms, residual {footprint['residual_nodes']} "
               f"and Jacobian {footprint['jacobian_nodes']} UFL nodes, "
               f"{footprint['stored_values']} stored values"]

@@ -15,6 +15,7 @@ from mpi4py import MPI
 
 from hopper_fenicsx.cli.launcher import FORWARDED, LAUNCHED
 from hopper_fenicsx.errors import SceneError, SolverError
+from hopper_fenicsx.mesh import files
 from hopper_fenicsx.numerics.time_stepping import Interrupted
 from hopper_fenicsx.run import drive, runner
 from hopper_fenicsx.scene.spec import Scene, builtin_scenes, load_scene
@@ -70,7 +71,7 @@ def _explain(scene: Scene, comm, prune: bool) -> int:
     try:
         text = explain(scene, comm, mesh_file, prune, preceding.name if preceding else None)
     finally:
-        runner.remove_made_mesh(scene, mesh_file, comm)
+        files.remove_made_mesh(scene, mesh_file, comm)
     if comm.rank == 0:
         print(text, end="", flush=True)
     return 0

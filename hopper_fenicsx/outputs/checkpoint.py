@@ -17,6 +17,7 @@ from pathlib import Path
 import numpy as np
 
 from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.model import state
 
 FILE = "checkpoint.h5"
 VERSION = 1
@@ -50,7 +51,7 @@ def write(directory: Path, problem, loop: dict, extra: dict) -> None:
     """Collective. `loop`: the time loop's state; `extra`: the runner's (rank 0's)."""
     import h5py
     comm = problem.comm
-    fields, scalars = problem.state()
+    fields, scalars = state.state(problem)
     owned = {name: (values[:n], coordinates[:n]) for name, (values, coordinates, n)
              in fields.items()}
     gathered = comm.gather(owned, root=0)
@@ -97,7 +98,7 @@ def read(directory: Path, problem) -> tuple[dict, dict]:
     if error is not None:
         raise error
     meta, tables = comm.bcast(payload, root=0)
-    fields, _ = problem.state()
+    fields, _ = state.state(problem)
     arrays, fits = {}, set(tables) == set(fields)
     for name, (values, coordinates, _) in fields.items():
         if not fits:
@@ -111,7 +112,7 @@ def read(directory: Path, problem) -> tuple[dict, dict]:
     if not comm.allreduce(int(fits), op=_min()):
         raise SceneError("--resume", "the checkpoint was written on another mesh, degree or "
                          "set of boundaries")
-    problem.restore(arrays, meta["scalars"])
+    state.restore(problem, arrays, meta["scalars"])
     return meta["loop"], meta["extra"]
 
 

@@ -13,7 +13,6 @@ import shutil
 from pathlib import Path
 
 import dolfinx.fem
-import numpy as np
 
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.model import forms
@@ -22,7 +21,7 @@ from hopper_fenicsx.errors import SceneError
 WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip",
                 "p_n_facet", "tau_facet"]
 # One row per boundary per output time: the force it exerts on the material (N/m), see
-# problem.Reaction for the normal and tangential parts' signs.
+# measures.Reaction for the normal and tangential parts' signs.
 REACTION_COLUMNS = ["time", "boundary", "Fx", "Fy", "F_normal", "F_tangential"]
 # One row per attempted step: a retried step appears with converged = 0 and its reason.
 HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
@@ -307,139 +306,7 @@ def reaction_rows(problem, t: float) -> list[dict]:
     """One row per boundary (REACTION_COLUMNS), on every rank. Collective: call inside
     problem.committed_state()."""
     return [{"time": t, "boundary": name, **reaction._asdict()}
-            for name, reaction in problem.reactions().items()]
-
-
-class WallStations:
-    """Wall pressures at the wall nodes, gathered to rank 0 with arc length from the top."""
-
-    def __init__(self, problem):
-        self.problem = problem
-        self.comm = problem.comm
-        self.segments = {w.name: self._gather_segments(w) for w in problem.walls}
-
-    def _gather_segments(self, wall):
-        """End points of the wall's facets (owned facets only), on rank 0."""
-        ctx = self.problem.ctx
-        tags = ctx.facet_tags
-        owned = ctx.mesh.topology.index_map(1).size_local
-        facets = tags.indices[(tags.values == ctx.boundary_ids[wall.name]) & (tags.indices < owned)]
-        coords = ctx.V.tabulate_dof_coordinates()
-        segments = []
-        for facet in facets:
-            # remote=False: the facet is owned here, and the call must not be collective.
-            nodes = coords[dolfinx.fem.locate_dofs_topological(ctx.V, 1, np.array([facet]),
-                                                               remote=False)]
-            gaps = np.linalg.norm(nodes[:, None, :2] - nodes[None, :, :2], axis=2)
-            a, b = np.unravel_index(np.argmax(gaps), gaps.shape)
-            segments.append(np.concatenate([nodes[a, :2], nodes[b, :2]]))
-        gathered = self.comm.gather(np.array(segments).reshape(-1, 4), root=0)
-        return _arc_lengths(np.vstack(gathered)) if self.comm.rank == 0 else None
-
-    def rows(self, t: float) -> list[dict]:
-        """One dict per wall station, on rank 0 (empty elsewhere)."""
-        out = []
-        for wall in self.problem.walls:
-            values = wall.station_values()
-            local = np.column_stack([values[k].astype(float) for k in
-                                     ("x", "y", "p_n", "tau", "v_n", "v_t", "slip")])
-            gathered = self.comm.gather(local, root=0)
-            if self.comm.rank != 0:
-                continue
-            table = np.vstack(gathered)
-            segments = self.segments[wall.name]
-            s = _station_arc_length(table[:, :2], segments)
-            facet = _facet_means(table[:, :2], table[:, 2:4], segments)
-            order = np.lexsort((table[:, 0], s))
-            for i in order:
-                x, y, p_n, tau, v_n, v_t, slip = table[i]
-                out.append({"time": t, "wall": wall.name, "x": x, "y": y, "s": s[i],
-                            "p_n": p_n, "tau": tau, "v_n": v_n, "v_t": v_t, "slip": int(slip),
-                            "p_n_facet": facet[i, 0], "tau_facet": facet[i, 1]})
-        return out
-
-
-def _facet_means(points: np.ndarray, values: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Per station, the mean of `values` (columns) over the wall facets it lies on.
-
-    A facet's mean uses the wall integrals' own Gauss-Lobatto rule (Simpson on a P2 facet,
-    whose mid-side node is a station; the trapezoid on a P1 facet), so it is the facet's
-    force divided by its length. A vertex takes the length-weighted mean of its facets.
-    Nodal values of a P2 wall carry a mode between vertices and mid-sides that has no
-    resultant; the facet means do not.
-    """
-    scale = np.ptp(points, axis=0).max() if len(points) else 1.0
-
-    def station(p):
-        distance = np.linalg.norm(points - p, axis=1)
-        i = int(np.argmin(distance))
-        return i if distance[i] < 1e-8 * scale else None
-
-    total = np.zeros_like(values)
-    length = np.zeros(len(points))
-    for segment in segments:
-        a, b = segment[0:2], segment[2:4]
-        ends, mid = (station(a), station(b)), station(0.5 * (a + b))
-        if mid is None:
-            members, mean = ends, 0.5 * (values[ends[0]] + values[ends[1]])
-        else:
-            members = (*ends, mid)
-            mean = (values[ends[0]] + 4 * values[mid] + values[ends[1]]) / 6
-        facet_length = float(np.linalg.norm(b - a))
-        for i in members:
-            total[i] += facet_length * mean
-            length[i] += facet_length
-    return total / np.maximum(length, 1e-300)[:, None]
-
-
-def _arc_lengths(segments: np.ndarray) -> np.ndarray:
-    """Per segment [xa, ya, xb, yb, s_a, s_b]: arc length from the top end of its chain.
-
-    Segments sharing end points form chains (a full model's two bin walls are two chains);
-    each chain is walked from its higher end.
-    """
-    key = lambda p: (round(p[0], 9), round(p[1], 9))  # noqa: E731
-    ends = {}
-    for i, seg in enumerate(segments):
-        for side in (0, 1):
-            ends.setdefault(key(seg[2 * side:2 * side + 2]), []).append((i, side))
-    result = np.zeros((len(segments), 6))
-    result[:, :4] = segments
-    done = np.zeros(len(segments), bool)
-    while not done.all():
-        # Start a chain at the highest free end point of the remaining segments.
-        candidates = [(p, refs) for p, refs in ends.items()
-                      if any(not done[i] for i, _ in refs)]
-        free_ends = [(p, r) for p, r in candidates if sum(not done[i] for i, _ in r) == 1]
-        point, _ = max(free_ends or candidates, key=lambda item: (item[0][1], -item[0][0]))
-        s = 0.0
-        while True:
-            nxt = [(i, side) for i, side in ends[point] if not done[i]]
-            if not nxt:
-                break
-            i, side = nxt[0]
-            a = segments[i, 2 * side:2 * side + 2]
-            b = segments[i, 2 * (1 - side):2 * (1 - side) + 2]
-            length = float(np.linalg.norm(b - a))
-            result[i, 4 + side], result[i, 5 - side] = s, s + length
-            done[i] = True
-            s += length
-            point = key(b)
-    return result
-
-
-def _station_arc_length(points: np.ndarray, segments: np.ndarray) -> np.ndarray:
-    """Arc length of each station from the segment it lies on."""
-    a, b = segments[:, 0:2], segments[:, 2:4]
-    ab = b - a
-    lengths = np.maximum(np.einsum("ij,ij->i", ab, ab), 1e-300)
-    rel = points[:, None, :] - a[None, :, :]
-    tt = np.clip(np.einsum("kij,ij->ki", rel, ab) / lengths, 0.0, 1.0)
-    foot = a[None] + tt[..., None] * ab[None]
-    nearest = np.argmin(np.linalg.norm(points[:, None, :] - foot, axis=2), axis=1)
-    k = np.arange(len(points))
-    s_a, s_b = segments[nearest, 4], segments[nearest, 5]
-    return s_a + tt[k, nearest] * (s_b - s_a)
+            for name, reaction in problem.measures.reactions().items()]
 
 
 def write_csv(path: Path, columns: list[str], rows: list[dict]) -> None:

@@ -9,6 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from hopper_fenicsx.model.measures import WallStations
 from hopper_fenicsx.outputs import checkpoint, io, report
 from hopper_fenicsx.outputs.figures import planned_figures
 
@@ -61,7 +62,7 @@ class RunFolder:
         if problem.scene.output.xdmf:
             self.fields = io.FieldWriter(problem, self.path / "fields.xdmf",
                                          append=bool(extra.get("written")), log=log)
-        self.stations = io.WallStations(problem)
+        self.stations = WallStations(problem)
         self.wall_rows = extra.get("wall_rows", [])
         self.reaction_rows = extra.get("reaction_rows", [])
         self.written = extra.get("written", [])

@@ -12,7 +12,7 @@ error is q_dt - q = q_2dt - q_dt: the difference from the companion, no factor. 
 because the instantaneous pressures carry the gate opening's elastic ringing, whose phase
 the two step sizes damp differently.
 
-Pure NumPy on rank 0's wall-station rows (io.WallStations), like wall_measures.
+Pure NumPy on rank 0's wall-station rows (measures.WallStations), like wall_measures.
 """
 from __future__ import annotations
 

@@ -6,7 +6,8 @@ from __future__ import annotations
 import dataclasses
 
 from hopper_fenicsx.errors import SolverError
-from hopper_fenicsx.outputs import io, time_error
+from hopper_fenicsx.model.measures import WallStations
+from hopper_fenicsx.outputs import time_error
 from hopper_fenicsx.run import drive
 
 
@@ -45,7 +46,7 @@ def time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_requeste
                                         stop_requested, prune)
         problem = drive.start(twin, comm, mesh_file, prune, first)
         twin_means = time_error.WindowMeans(means.times, dt=dt)
-        on_step = sampler(problem, io.WallStations(problem), twin_means, comm)
+        on_step = sampler(problem, WallStations(problem), twin_means, comm)
         on_step(0.0)
         record = drive.drive(problem, label, comm, quiet, stop_requested, on_step=on_step)
     except SolverError as err:

@@ -8,6 +8,7 @@ import sys
 from pathlib import Path
 
 from hopper_fenicsx.errors import SceneError, SolverError
+from hopper_fenicsx.model import state as problem_state
 from hopper_fenicsx.model.problem import Problem
 from hopper_fenicsx.numerics.time_stepping import RunRecord, simulate
 from hopper_fenicsx.outputs.progress import Progress
@@ -31,9 +32,10 @@ def start(scene: Scene, comm, mesh_file: Path, prune: bool, first: Problem | Non
     problem = Problem(scene, comm, mesh_file=mesh_file, prune=prune,
                       mesh=None if first is None else (first.mesh, first.facet_tags))
     if first is not None:
-        problem.load_state(first)
+        problem_state.load_state(problem, first)
     if initial_velocity:
-        problem.apply_initial_velocity()  # after load_state: it replaces the rest state
+        # after load_state: it replaces the rest state
+        problem_state.apply_initial_velocity(problem)
     return problem
 
 

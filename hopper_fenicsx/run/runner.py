@@ -6,7 +6,6 @@
 """
 from __future__ import annotations
 
-import shutil
 import sys
 import time
 from dataclasses import dataclass
@@ -15,7 +14,8 @@ from pathlib import Path
 from mpi4py import MPI
 
 from hopper_fenicsx.errors import SceneError, SolverError
-from hopper_fenicsx.model.problem import Problem, check_mesh_names, prepare_mesh_file
+from hopper_fenicsx.mesh.files import check_mesh_names, prepare_mesh_file, remove_made_mesh
+from hopper_fenicsx.model.problem import Problem
 from hopper_fenicsx.numerics.options import check_petsc_options
 from hopper_fenicsx.numerics.time_stepping import Interrupted
 from hopper_fenicsx.outputs import checkpoint, time_error
@@ -77,13 +77,6 @@ def run_scene(scene: Scene, directory, comm=MPI.COMM_WORLD, quiet: bool = False,
         return _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested, prune)
     finally:
         remove_made_mesh(scene, mesh_file, comm)
-
-
-def remove_made_mesh(scene: Scene, mesh_file: Path, comm) -> None:
-    """A mesh made for this run (not a stored or user file) goes with it."""
-    if comm.rank == 0 and scene.mesh_path() is None and \
-            mesh_file.parent.name.startswith("hopper-mesh-"):
-        shutil.rmtree(mesh_file.parent, ignore_errors=True)
 
 
 def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,

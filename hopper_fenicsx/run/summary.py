@@ -14,13 +14,14 @@ def end_state(problem, wall_rows: list[dict]) -> dict:
     """What the committed end state says: weight, reactions, momentum rate, flow pattern."""
     scene = problem.scene
     with problem.committed_state():
-        out = {"weight": problem.weight(), "reactions": problem.vertical_reactions(),
+        out = {"weight": problem.measures.weight(),
+               "reactions": problem.measures.vertical_reactions(),
                "flow": None}
         if not scene.loading.quasi_static and design.applies(scene):
             from hopper_fenicsx.silo.flow_pattern import flow_pattern
             last = max((r["time"] for r in wall_rows), default=None)
             out["flow"] = flow_pattern(problem, [r for r in wall_rows if r["time"] == last])
-    out["momentum_rate"] = problem.momentum_rate_vertical()
+    out["momentum_rate"] = problem.measures.momentum_rate_vertical()
     return out
 
 

@@ -43,7 +43,7 @@ def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
     rho = scene.material.rho
     outlet_area = ctx.around * comm.allreduce(dolfinx.fem.assemble_scalar(
         dolfinx.fem.form(1.0 * ctx.ds(outlet))), op=MPI.SUM)
-    speed_out = problem.mass_flux(outlet) / (rho * outlet_area)
+    speed_out = problem.measures.mass_flux(outlet) / (rho * outlet_area)
     if not speed_out > 0:
         return None
     threshold = STAGNANT_SHARE * speed_out

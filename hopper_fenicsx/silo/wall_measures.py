@@ -1,7 +1,7 @@
 """Measures of wall-pressure profiles, shared by the work-precision study and a run's own
 time-error estimate (time_error): facet means on a common arc-length grid, forces on ten
 equal segments of a wall, and one profile against another. Pure NumPy, on rank 0's rows
-(io.WallStations, wall_pressure.csv)."""
+(measures.WallStations, wall_pressure.csv)."""
 from __future__ import annotations
 
 import math
