@@ -152,7 +152,7 @@ class Problem:
 
     def predictor(self, x) -> None:
         """Write the step's first iterate into the PETSc vector x (its owned entries): v^n
-        scaled by `predictor_scale` (see set_time; docs/problem-notes.md: why not a linear
+        scaled by `predictor_scale` (see set_time; docs/performance.md: why not a linear
         extrapolation)."""
         owned = len(x.array_r)
         x.array_w[:] = self.predictor_scale * self.v_n.x.array[:owned]

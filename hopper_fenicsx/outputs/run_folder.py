@@ -3,7 +3,7 @@
 A run opens it (staged as DIR.partial), writes into it at every output time and checkpoint,
 and closes it with its summary (DIR), or keeps it as DIR.failed. `files()` is the list of
 what it writes, read off the same decisions the writing takes, so `--explain` cannot drift
-from what a run leaves (tests/test_outputs.py runs scenes and compares).
+from what a run leaves (test_fill and test_discharge compare it with their folders).
 """
 from __future__ import annotations
 
