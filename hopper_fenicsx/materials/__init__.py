@@ -1,1 +1,3 @@
-"""Point maths of the materials, vectorised NumPy: nothing here knows meshes or dolfinx."""
+"""The constitutive laws behind one declared interface and registry (interface.py): elastic,
+Mohr-Coulomb (its return map in NumPy point maths), the Newtonian rate law. Nothing here
+imports dolfinx: a material builds its fields through the form context it is given."""
