@@ -7,6 +7,7 @@ import numpy as np
 import pytest
 
 from hopper_fenicsx.silo.wall_measures import GRID
+from hopper_fenicsx.studies.precision_report import observed_order
 from hopper_fenicsx import SceneError
 from hopper_fenicsx.studies import work_precision as wp
 
@@ -69,8 +70,8 @@ def test_window_mean_removes_a_whole_period_of_ringing():
 
 
 def test_observed_order_is_the_log_log_slope():
-    assert wp.observed_order([0.4, 0.2, 0.1], [8e-2, 2e-2, 5e-3]) == pytest.approx(2.0)
-    assert math.isnan(wp.observed_order([0.4], [1e-2]))
+    assert observed_order([0.4, 0.2, 0.1], [8e-2, 2e-2, 5e-3]) == pytest.approx(2.0)
+    assert math.isnan(observed_order([0.4], [1e-2]))
 
 
 @pytest.mark.parametrize("changes, field", [(dict(window=0.2), "study.window"),
@@ -136,7 +137,7 @@ def test_quick_grid_errors_fall_with_h_and_dt(quick, family, knob):
     errors = [r["segment_normal"] for r in line]
     assert all(r["completed"] for r in line)
     assert all(a > b for a, b in zip(errors, errors[1:])), errors  # falls as the step falls
-    order = wp.observed_order([r[knob] for r in line], errors)
+    order = observed_order([r[knob] for r in line], errors)
     if family in MINIMUM_QUICK_ORDER:
         assert order >= MINIMUM_QUICK_ORDER[family], (order, errors)
     else:

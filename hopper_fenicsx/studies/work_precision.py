@@ -27,8 +27,8 @@ from hopper_fenicsx.scene.geometry import BIN_WALL
 from hopper_fenicsx.scene.spec import load_scene
 from hopper_fenicsx.outputs import known_errors
 from hopper_fenicsx.outputs import time_error
-from hopper_fenicsx.silo.wall_measures import (CORNER, compare_profiles, on_grid as _on_grid,
-                                              wall_profiles)
+from hopper_fenicsx.silo.wall_measures import compare_profiles, on_grid as _on_grid, wall_profiles
+from hopper_fenicsx.studies.precision_report import best as _best, fits, report
 
 FAMILIES = ("h", "P1", "dt", "rtol", "mode")
 
@@ -346,18 +346,6 @@ def extrapolated(levels: list[tuple[float, Outcome]]) -> tuple[float, Outcome] |
     return order, Outcome(fine.run, ok=True, profiles=profiles, discharged=discharged)
 
 
-def observed_order(steps: list[float], errs: list[float]) -> float:
-    """The slope of log(error) against log(step) (least squares); nan with fewer than
-    two usable points."""
-    pairs = [(math.log(h), math.log(e)) for h, e in zip(steps, errs)
-             if e > 0 and math.isfinite(e)]
-    if len(pairs) < 2:
-        return math.nan
-    x, y = np.array(pairs).T
-    return float(np.polyfit(x, y, 1)[0])
-
-
-# ----------------------------------------------------------------------------- the study
 def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[dict]:
     """Run every run of `plan`, measure each against its families' references and write
     study.csv, work_precision.png, convergence.png and report.md in `directory` (rank 0).
@@ -390,7 +378,7 @@ def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[di
         study_figures.plot_work_precision(directory / "work_precision.png", rows)
         study_figures.plot_convergence(directory / "convergence.png", rows, fits(rows))
         orders = {family: found[0] for family, found in richardson.items()}
-        (directory / "report.md").write_text(report(spec, base, rows, outcomes, elapsed,
+        (directory / "report.md").write_text(report(spec, base, base_key(spec, base), rows, outcomes, elapsed,
                                                     comm.size, orders))
         io.write_json(directory / "known_errors.json", known_errors.build(
             base, rows, study_window(spec), _best))
@@ -484,187 +472,6 @@ def _column_rank(key: str):
              "dofs", "steps", "iterations", "retries", "wall_s", "cpu_s", "segment_normal",
              "profile", "discharge", "janssen_model"]
     return (first.index(key), key) if key in first else (len(first), key)
-
-
-def fits(rows: list[dict]) -> dict:
-    """Observed orders: the slope of each error against h (families h, P1) and dt."""
-    out = {}
-    for family, knob in (("h", "mesh_size"), ("P1", "mesh_size"), ("dt", "dt")):
-        members = [r for r in rows if r["family"] == family and not r["reference"]
-                   and r["completed"]]
-        for measure in ("segment_normal", "profile", "discharge"):
-            out[(family, measure)] = observed_order([r[knob] for r in members],
-                                                    [r.get(measure, math.nan) for r in members])
-    return out
-
-
-def _best(row: dict, measure: str) -> float:
-    """A run's error in `measure`: against its family's Richardson extrapolation where
-    there is one, else against the family's finest run."""
-    value = row.get(f"{measure}_rx", math.nan)
-    return value if math.isfinite(value) else row.get(measure, math.nan)
-
-
-def estimated_totals(rows: list[dict]) -> list[dict]:
-    """For each run on the study's two lines (h and P1 at the base dt, dt on the base
-    mesh): its own family's error plus the base run's error in the other knob, a bound on
-    its total error (spatial and temporal errors add at most), per summary measure."""
-    base_h = next((r for r in rows if r["family"] == "h" and r["base"]), None)
-    base_dt = next((r for r in rows if r["family"] == "dt" and r["base"]), None)
-    out = []
-    for r in rows:
-        if r["family"] not in ("h", "P1", "dt") or not r["completed"] or not (base_h and base_dt):
-            continue
-        other = base_dt if r["family"] in ("h", "P1") else base_h
-        totals = {m: _best(r, m) + _best(other, m) for m in ("segment_normal", "profile")}
-        out.append({**r, **{f"total_{m}": v for m, v in totals.items()}})
-    return out
-
-
-def report(spec, base, rows, outcomes, elapsed, ranks, richardson_orders=None) -> str:
-    """report.md: the default's error, the cheapest run per error level, the orders and
-    the noise floor."""
-    richardson_orders = richardson_orders or {}
-    fit = fits(rows)
-    done = [r for r in rows if r["completed"]]
-    h0, _, dt0, rtol0, mode0 = base_key(spec, base)
-
-    def pct(value):
-        return "n/a" if not math.isfinite(value) else f"{100 * value:.2g}%"
-
-    def row_of(family, **knobs):
-        return next((r for r in done if r["family"] == family
-                     and all(r[k] == v for k, v in knobs.items())), None)
-
-    default_h, default_dt = row_of("h", mesh_size=h0), row_of("dt", dt=dt0)
-    changed = f" with `{' '.join(spec.overrides)}`" if spec.overrides else ""
-    lines = [f"# Work-precision study: `{spec.scene}`{changed}", "",
-             f"{len(outcomes)} runs, {elapsed:.0f} s on {ranks} rank(s); window t = 0 to "
-             f"{spec.t_end:g} s, compared at t = {', '.join(f'{t:g}' for t in spec.times)} s; "
-             f"base: mesh_size {h0:g}, P{base.solver.degree}, dt {dt0:g}, rtol {rtol0:g}, "
-             f"{mode0}. Errors are relative to the reference's largest value on that wall, "
-             "the worse wall and (unless a time is given) the worst output time; `segment "
-             "forces`: the worst of ten equal segments of a wall (normal force); `profile`: "
-             "the RMS of the facet-mean normal pressure along a wall without the 5% next to "
-             "each end. `(R)`: against the family's Richardson extrapolation, else against "
-             "its finest run. Definitions: `hopper_fenicsx/studies/work_precision.py`.", "",
-             "## The default's own error", ""]
-    ref_h = next((r for r in done if r["family"] == "h" and r["reference"]), None)
-    ref_dt = next((r for r in done if r["family"] == "dt" and r["reference"]), None)
-    if default_h and default_dt and ref_h and ref_dt:
-        for label, row, against in (
-                ("Spatial", default_h, f"mesh_size {ref_h['mesh_size']:g} at dt {dt0:g}"),
-                ("Temporal", default_dt, f"dt {ref_dt['dt']:g} on mesh_size {h0:g}")):
-            family = row["family"]
-            tag = " (R)" if family in richardson_orders else ""
-            per_time = ", ".join(
-                f"t = {t:g}: {pct(_best(row, f'segment_normal@{t:g}'))} / "
-                f"{pct(_best(row, f'profile@{t:g}'))}" for t in spec.times)
-            lines.append(f"- {label}{tag} (against {against}): segment forces / profiles "
-                         f"{per_time}; discharged mass {pct(_best(row, 'discharge'))}.")
-        total = [t for t in estimated_totals(rows) if t["base"] and t["family"] == "h"]
-        if total:
-            lines.append(f"- Both together, at most: segment forces "
-                         f"{pct(total[0]['total_segment_normal'])}, profiles "
-                         f"{pct(total[0]['total_profile'])} (the worst output time).")
-        lines.append(f"- Model, not discretisation (the filled bin wall against Janssen over "
-                     f"25-75% of the depth): {pct(default_h.get('janssen_model', math.nan))} "
-                     "at its worst station.")
-        lines.append("")
-    failed = [o for o in outcomes.values() if not o.ok]
-    if failed:
-        lines += ["## Runs that failed", "",
-                  *[f"- {o.run.name}: {o.message}" for o in failed], ""]
-    lines += ["## Observed orders", "",
-              "Slopes of the error against the finest run (log-log least squares over the "
-              "coarser levels), and Richardson's order of the three finest levels' profiles "
-              "(where they shrink at an order between 0.5 and 4).", "",
-              "| family | segment forces | profiles | discharged mass | Richardson |",
-              "|---|---|---|---|---|"]
-    for family in ("h", "P1", "dt"):
-        values = [fit.get((family, m), math.nan) for m in ("segment_normal", "profile",
-                                                           "discharge")]
-        rich = richardson_orders.get(family, math.nan) if family != "P1" else math.nan
-        lines.append(f"| {family} | " + " | ".join(
-            "n/a" if not math.isfinite(v) else f"{v:.2f}" for v in [*values, rich]) + " |")
-    lines += ["", "## The time-error estimate", "",
-              "What `time.error_estimate = true` states for a run (its window means against "
-              "a run at twice its step; `hopper_fenicsx/time_error.py`), here from the dt "
-              "family's own runs, against the error measured (R) at each compared time.", "",
-              "| dt | estimate: segment forces / profiles | measured (R) | estimate / measured |",
-              "|---|---|---|---|"]
-    for r in (r for r in done if r["family"] == "dt" and "estimate_segment_normal" in r
-              and math.isfinite(r.get("estimate_segment_normal", math.nan))):
-        ratios = [r[f"estimate_{m}@{t:g}"] / _best(r, f"{m}@{t:g}")
-                  for t in spec.times for m in ("segment_normal", "profile")
-                  if _best(r, f"{m}@{t:g}") > 0]
-        span = f"{min(ratios):.2f} to {max(ratios):.2f}" if ratios else "n/a"
-        lines.append(f"| {r['dt']:g} | {pct(r['estimate_segment_normal'])} / "
-                     f"{pct(r['estimate_profile'])} | {pct(_best(r, 'segment_normal'))} / "
-                     f"{pct(_best(r, 'profile'))} | {span} |")
-    lines += _switch_section(done)
-    lines += ["", "## The noise floor", ""]
-    for family, what in (("rtol", "nonlinear tolerance"), ("mode", "solver mode")):
-        members = [r for r in done if r["family"] == family and not r["reference"]]
-        for r in members:
-            lines.append(f"- {what}: rtol {r['rtol']:g}, {r['mode']} against the family's "
-                         f"reference: segment forces {pct(r.get('segment_normal', math.nan))}, "
-                         f"profiles {pct(r.get('profile', math.nan))}.")
-    lines += ["", "## The cheapest run reaching an error", "",
-              "On the study's two lines (mesh size at the base dt, dt on the base mesh), the "
-              "estimated total error: the run's own family error plus the base run's error "
-              "in the other knob.", "", "| error | segment forces | profiles |", "|---|---|---|"]
-    totals = estimated_totals(rows)
-    for level in (0.10, 0.03, 0.01):
-        cells = []
-        for measure in ("segment_normal", "profile"):
-            fine = [r for r in totals if r[f"total_{measure}"] <= level]
-            best = min(fine, key=lambda r: r["wall_s"], default=None)
-            cells.append("none in the grid" if best is None else
-                         f"h {best['mesh_size']:g}, P{best['degree']}, dt {best['dt']:g} "
-                         f"({best['wall_s']:.0f} s, {pct(best[f'total_{measure}'])})")
-        lines.append(f"| {pct(level)} | " + " | ".join(cells) + " |")
-    lines += ["", "## Runs", "", "| family | h | P | dt | rtol | mode | dofs | steps | retries "
-              "| wall s | segment forces | (R) | profiles | (R) | discharged |",
-              "|---|---|---|---|---|---|---|---|---|---|---|---|---|---|---|"]
-    for r in rows:
-        ref = " (reference)" if r["reference"] else ""
-        if not r["completed"]:
-            lines.append(f"| {r['family']} | {r['mesh_size']:g} | {r['degree']} | {r['dt']:g} | "
-                         f"{r['rtol']:g} | {r['mode']} | failed | | | | | | | | |")
-            continue
-        lines.append(f"| {r['family']}{ref} | {r['mesh_size']:g} | {r['degree']} | {r['dt']:g} "
-                     f"| {r['rtol']:g} | {r['mode']} | {r['dofs']} | {r['steps']} | "
-                     f"{r['retries']} | {r['wall_s']:.1f} | "
-                     f"{pct(r.get('segment_normal', math.nan))} | "
-                     f"{pct(r.get('segment_normal_rx', math.nan))} | "
-                     f"{pct(r.get('profile', math.nan))} | {pct(r.get('profile_rx', math.nan))} "
-                     f"| {pct(r.get('discharge', math.nan))} |")
-    return "\n".join(lines) + "\n"
-
-
-def _switch_section(done: list[dict]) -> list[str]:
-    """The design report's switch pressure on each mesh of the h and P1 families, against
-    the finest P2 run's."""
-    lines = []
-    members = sorted((r for r in done if r["family"] in ("h", "P1")
-                      and math.isfinite(r.get("switch_pa", math.nan))),
-                     key=lambda r: (-r["degree"], -r["mesh_size"]))
-    finest = min((r for r in members if r["family"] == "h"), key=lambda r: r["mesh_size"],
-                 default=None)
-    if finest is None:
-        return lines
-    from hopper_fenicsx.silo.design import SWITCH_BAND
-    lines += ["", "## The switch pressure against the mesh", "",
-              "The design report's switch pressure (`report.md`: the largest discharge "
-              f"pressure within {100 * SWITCH_BAND:g}% of the hopper's height below the "
-              f"transition, without the {100 * CORNER:g}% of the wall next to the corner) over "
-              "the study's output times, on each mesh.", "",
-              "| h | P | switch pressure (kPa) | against the finest P2 |", "|---|---|---|---|"]
-    for r in members:
-        lines.append(f"| {r['mesh_size']:g} | {r['degree']} | {r['switch_pa'] / 1e3:.2f} | "
-                     f"{r['switch_pa'] / finest['switch_pa'] - 1:+.1%} |")
-    return lines
 
 
 def main(argv: list[str]) -> int:
