@@ -245,7 +245,16 @@ class Expression:
                "tanh": ufl.tanh, "min": ufl.min_value, "max": ufl.max_value,
                "where": ufl.conditional, "<": ufl.lt, "<=": ufl.le, ">": ufl.gt, ">=": ufl.ge}
         # Leaves are wrapped so that the result is always a UFL expression, even for floats.
-        return _evaluate(self.tree, self._env(symbols, ufl.as_ufl), ops)
+        result = _evaluate(self.tree, self._env(symbols, ufl.as_ufl), ops)
+        # UFL folds constant parts ("1e200 * 1e200", also with a Constant t folded in) into
+        # one literal of the generated C, where inf or nan does not compile.
+        from ufl.constantvalue import ScalarValue
+        from ufl.corealg.traversal import unique_pre_traversal
+        for node in unique_pre_traversal(ufl.as_ufl(result)):
+            if isinstance(node, ScalarValue) and not math.isfinite(float(node.value())):
+                raise SceneError(self.field, f"{_one_line(repr(self.source))} has a constant "
+                                 f"part that is not finite ({float(node.value())})")
+        return result
 
 
 def parse(text: str, variables: tuple[str, ...], field: str) -> Expression:

@@ -45,12 +45,19 @@ MODELS = ("full", "half", "axisymmetric")
 
 
 MAX_CELLS = 2e6  # a mesh beyond this does not fit the machines the project targets
+# The lengths a bin-hopper may have (m): a laboratory model to a large silo, with orders of
+# magnitude to spare. Outside them the mesh would be degenerate (gmsh's tolerances are
+# absolute) and the derived constants (areas, penalty * E / h) could leave the float range.
+LENGTH_RANGE = (1e-3, 1e4)
 
 
 def estimated_cells(area: float, size: float) -> float:
     """Triangles of a Frontal-Delaunay mesh of cell size `size` over `area` (about 2.3 per
-    size^2: for the default bin-hopper at 0.05 m, 2226 estimated, 2262 made)."""
-    return 2.3 * area / size ** 2
+    size^2: for the default bin-hopper at 0.05 m, 2226 estimated, 2262 made). Divided one
+    size at a time: size ** 2 underflows to 0 below about 1e-154 (and overflows to inf)."""
+    if not size > 0:
+        return math.inf
+    return 2.3 * (area / size) / size
 
 
 @dataclass(frozen=True)
@@ -87,6 +94,10 @@ class BinHopper:
             value = getattr(self, name)
             if not _is_real(value) or not value > 0:
                 raise SceneError(f"geometry.{name}", f"must be a positive number, got {value!r}")
+            low, high = LENGTH_RANGE
+            if name != "mesh_size" and not low <= value <= high:
+                raise SceneError(f"geometry.{name}", f"must lie in [{low:g}, {high:g}] m, "
+                                 f"got {value!r}")
 
         positive("bin_width")
         positive("fill_height")
@@ -102,6 +113,12 @@ class BinHopper:
                 f"outlet width {self.outlet_width!r} must be smaller than the bin width "
                 f"{self.bin_width!r}",
             )
+        low, high = LENGTH_RANGE
+        if not low <= self.hopper_height <= high:  # a near-flat or a needle hopper
+            raise SceneError("geometry.half_angle", f"{self.half_angle!r} degrees makes the "
+                             f"hopper {self.hopper_height:.3g} m high (bin_width "
+                             f"{self.bin_width!r}, outlet_width {self.outlet_width!r}); "
+                             f"lengths lie in [{low:g}, {high:g}] m")
         positive("mesh_size")
         limit = min(self.bin_width, self.fill_height) / 2.0
         if self.mesh_size > limit:
@@ -123,6 +140,21 @@ class BinHopper:
         if cells > MAX_CELLS:  # refused before gmsh is asked (it would prompt, or run for hours)
             raise SceneError("geometry.mesh_size", f"{self.mesh_size!r} m would make about "
                              f"{cells:.2g} cells (limit {MAX_CELLS:.0e})")
+        cells += self.refined_cells
+        if cells > MAX_CELLS:
+            raise SceneError("geometry.outlet_refinement", f"{self.outlet_refinement!r} at "
+                             f"mesh_size {self.mesh_size!r} m would make about {cells:.2g} "
+                             f"cells (limit {MAX_CELLS:.0e})")
+
+    @property
+    def refined_cells(self) -> float:
+        """An upper estimate of the cells outlet_refinement adds: the size grows linearly
+        from mesh_size * r at the outlet and the transition to mesh_size half a bin width
+        away, so a strip of that width along them holds about 1 / r times the cells of the
+        uniform mesh's strip (0 for r = 1)."""
+        r, h = self.outlet_refinement, self.mesh_size
+        lines = self.outlet_width + self.bin_width
+        return estimated_cells(lines * 0.5 * self.bin_width, h) * (1.0 - r) / r
 
     @property
     def sectioned(self) -> bool:

@@ -300,14 +300,6 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
         raise
     if comm.rank == 0:
         (out / "scene.toml").write_text(scene.to_toml())
-    late = [t for t in scene.output.times if t > scene.time.t_end * (1 + 1e-12)]
-    if late:  # shown even with -q: a time asked for that will not come
-        line = (f"{scene.name}: output.times after t_end = {scene.time.t_end:g} s are not "
-                f"reached: {', '.join(f'{t:g}' for t in late)}")
-        if quiet:
-            _rank0_print(comm)(f"warning: {line}", file=sys.stderr)
-        else:
-            log(line)
     log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
         f"terms: {', '.join(problem.term_names())}")
 

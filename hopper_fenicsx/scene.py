@@ -31,6 +31,40 @@ def _require(condition: bool, field_name: str, message: str) -> None:
         raise SceneError(field_name, message)
 
 
+# The range of each physical input (SI units). A scene outside them is no silo: the bounds
+# are orders of magnitude beyond any granular material, wall or load, and they keep every
+# constant derived from them finite. The forms inline those constants (2 mu, the dashpot's
+# ratio * E * dt, penalty * E / h, rho / dt, ...) into generated C, where an overflow to
+# inf does not compile, and the solver's scales (the fill's weight, the wall stiffness)
+# must neither overflow nor vanish. Lower bounds belong to inputs that are divided by.
+RANGES = {
+    "material.rho": (1e-2, 1e5),  # kg/m3
+    "material.E": (1.0, 1e13),  # Pa
+    "material.c": (0.0, 1e10),  # Pa
+    "material.viscosity": (0.0, 1e15),  # Pa s
+    "loading.gravity": (0.0, 1e6),  # m/s2
+    "loading.ramp_time": (0.0, 1e9),  # s
+    "time.dt": (1e-9, 1e6),  # s
+    "time.t_end": (1e-9, 1e9),  # s
+    "time.max_cfl": (0.0, 1e3),
+    "solver.penalty": (1e-6, 1e8),
+    "solver.rtol": (1e-300, 1.0),
+    "solver.atol": (1e-300, 1e6),
+    "solver.divergence_factor": (1.0, 1e100),
+    "friction.mu_w": (0.0, 100.0),
+    # A prescribed velocity (m/s) and a traction (Pa) given as numbers.
+    "velocity": (-1e3, 1e3),
+    "traction": (-1e12, 1e12),
+}
+
+
+def _within(value: float, key: str, field_name: str, what: str = "", unit: str = "") -> None:
+    """SceneError unless RANGES[key]'s low <= value <= high."""
+    low, high = RANGES[key]
+    _require(low <= value <= high, field_name, f"{what + ' ' if what else ''}must lie in "
+             f"[{low:g}, {high:g}]{' ' + unit if unit else ''}, got {value!r}")
+
+
 def _polygon_vertices(polygon) -> tuple:
     """[[x, y], ...] with numbers or constant expressions -> ((x, y), ...) of floats."""
     _require(isinstance(polygon, (list, tuple)) and len(polygon) >= 3, "mesh.polygon",
@@ -176,7 +210,9 @@ class MaterialSpec:
         _require(self.model in ("elastic", "mohr_coulomb"), "material.model",
                  f"'{self.model}' is not one of elastic, mohr_coulomb")
         _require(self.rho > 0, "material.rho", f"density must be > 0, got {self.rho}")
+        _within(self.rho, "material.rho", "material.rho", "density", "kg/m3")
         _require(self.E > 0, "material.E", f"Young's modulus must be > 0, got {self.E}")
+        _within(self.E, "material.E", "material.E", "Young's modulus", "Pa")
         _require(-1.0 < self.nu < 0.5, "material.nu",
                  f"Poisson's ratio must lie in (-1, 0.5), got {self.nu}")
         _require(0.0 <= self.phi < 90.0, "material.phi",
@@ -184,8 +220,11 @@ class MaterialSpec:
         _require(0.0 <= self.psi <= self.phi, "material.psi",
                  f"dilatancy angle must lie in [0, phi={self.phi}], got {self.psi}")
         _require(self.c >= 0, "material.c", f"cohesion must be >= 0, got {self.c}")
+        _within(self.c, "material.c", "material.c", "cohesion", "Pa")
         _require(self.viscosity >= 0, "material.viscosity",
                  f"viscosity must be >= 0, got {self.viscosity}")
+        _within(self.viscosity, "material.viscosity", "material.viscosity",
+                "viscosity", "Pa s")
         if self.tension_cutoff_or_none is not None:
             # Not silently ignored: an elastic material has no yield surface to cut.
             _require(self.model == "mohr_coulomb", "material.tension_cutoff",
@@ -217,6 +256,8 @@ class LoadingSpec:
     def __post_init__(self):
         _require(self.gravity >= 0, "loading.gravity", f"must be >= 0, got {self.gravity}")
         _require(self.ramp_time >= 0, "loading.ramp_time", f"must be >= 0, got {self.ramp_time}")
+        _within(self.gravity, "loading.gravity", "loading.gravity", unit="m/s2")
+        _within(self.ramp_time, "loading.ramp_time", "loading.ramp_time", unit="s")
 
     def gravity_at(self, t: float) -> float:
         if self.ramp_time == 0:
@@ -240,7 +281,8 @@ class InitialSpec:
     def __post_init__(self):
         _require(len(self.velocity) in (0, 2), "initial.velocity",
                  "needs two components [vx, vy] (or none: at rest)")
-        self.velocity_expressions()  # a bad expression is a scene error now, not mid-run
+        for value in self.velocity:  # a bad expression is a scene error now, not mid-run
+            _prescribed(value, INITIAL_VELOCITY_VARIABLES, "initial.velocity", "velocity")
 
     def velocity_expressions(self) -> tuple:
         """The components as `expressions.Expression`s in x, y (empty: at rest)."""
@@ -263,11 +305,18 @@ class TimeSpec:
 
     def __post_init__(self):
         _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")
+        _within(self.dt, "time.dt", "time.dt", unit="s")
         _require(self.t_end > 0, "time.t_end", f"must be > 0, got {self.t_end}")
+        _within(self.t_end, "time.t_end", "time.t_end", unit="s")
         _require(0 <= self.dt_min <= self.dt, "time.dt_min",
                  f"must lie in [0, dt = {self.dt}], got {self.dt_min}")
+        # A floor far below dt would halve a failing step a thousand times before giving up.
+        floor = RANGES["time.dt"][0]
+        _require(self.dt_min == 0 or self.dt_min >= floor, "time.dt_min",
+                 f"must be 0 (dt / 64) or >= {floor:g} s, got {self.dt_min}")
         _require(self.grow_after >= 1, "time.grow_after", f"must be >= 1, got {self.grow_after}")
         _require(0 <= self.max_cfl, "time.max_cfl", f"must be >= 0, got {self.max_cfl}")
+        _within(self.max_cfl, "time.max_cfl", "time.max_cfl")
 
     @property
     def dt_floor(self) -> float:
@@ -370,10 +419,14 @@ class SolverSpec:
         _require(self.stall_iterations >= 0, "solver.stall_iterations", "must be >= 0")
         _require(self.creep_iterations >= 0, "solver.creep_iterations", "must be >= 0")
         _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
+        _within(self.rtol, "solver.rtol", "solver.rtol")
         _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")
+        _within(self.atol, "solver.atol", "solver.atol")
         _require(self.divergence_factor > 1, "solver.divergence_factor",
                  f"must be > 1, got {self.divergence_factor}")
+        _within(self.divergence_factor, "solver.divergence_factor", "solver.divergence_factor")
         _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
+        _within(self.penalty, "solver.penalty", "solver.penalty")
         _require(0 <= self.step_viscosity <= 1, "solver.step_viscosity",
                  f"must lie in [0, 1], got {self.step_viscosity}")
         _require(0 <= self.dynamic_step_viscosity <= 1, "solver.dynamic_step_viscosity",
@@ -450,21 +503,32 @@ BOUNDARY_KINDS = {cls.kind: cls for cls in (Rigid, Velocity, Traction, Slip, Sym
 BoundarySpec = typing.Union[Rigid, Velocity, Traction, Slip, Symmetry, Friction]
 
 
+def _prescribed(value, variables: tuple, where: str, key: str) -> None:
+    """A prescribed value: a number or an expression; a constant one (a number, or text
+    such as "1e4 * 2") must be finite and within RANGES[key]."""
+    expression = constant_or_parse(value, variables, where)
+    if expression.is_constant:
+        number = float(expression.value())
+        _require(math.isfinite(number), where, f"{value!r} is not finite")
+        _within(number, key, where, unit={"velocity": "m/s", "traction": "Pa"}[key])
+
+
 def _validate_boundary(name: str, spec) -> None:
     where = f"boundaries.{name}"
     if isinstance(spec, Friction):
         _require(spec.mu_w >= 0, f"{where}.mu_w", f"wall friction must be >= 0, got {spec.mu_w}")
+        _within(spec.mu_w, "friction.mu_w", f"{where}.mu_w", "wall friction")
     if isinstance(spec, Velocity):
         _require(len(spec.value) == 2, f"{where}.value", "needs two components [vx, vy]")
         for v in spec.value:
-            constant_or_parse(v, ("t", "x", "y"), f"{where}.value")
+            _prescribed(v, ("t", "x", "y"), f"{where}.value", "velocity")
     if isinstance(spec, (Slip, Friction)):
-        constant_or_parse(spec.normal_velocity, ("t",), f"{where}.normal_velocity")
+        _prescribed(spec.normal_velocity, ("t",), f"{where}.normal_velocity", "velocity")
     if isinstance(spec, Traction):
         _require(len(spec.vector) == 2, f"{where}.vector", "needs two components [tx, ty]")
-        constant_or_parse(spec.pressure, ("t", "x", "y"), f"{where}.pressure")
+        _prescribed(spec.pressure, ("t", "x", "y"), f"{where}.pressure", "traction")
         for v in spec.vector:
-            constant_or_parse(v, ("t", "x", "y"), f"{where}.vector")
+            _prescribed(v, ("t", "x", "y"), f"{where}.vector", "traction")
 
 
 @dataclass(frozen=True)
@@ -507,6 +571,10 @@ class Scene:
         if self.geometry.axisymmetric and self.mesh.polygon:
             _require(min(x for x, _ in self.mesh.polygon) >= 0.0, "mesh.polygon",
                      "an axisymmetric section lies at x = r >= 0 (x is the radius)")
+        # A time after the end would never be written: refused, not dropped in silence.
+        late = [t for t in self.output.times if t > self.time.t_end * (1 + 1e-12)]
+        _require(not late, "output.times", f"{', '.join(f'{t:g}' for t in late)} s "
+                 f"after time.t_end = {self.time.t_end:g} s would never be written")
         # Without inertia v^n enters a step only as the solver's first iterate, so an
         # initial velocity would change no result: refused rather than silently ignored.
         _require(not (self.initial.velocity and self.loading.quasi_static), "initial.velocity",
@@ -554,6 +622,7 @@ SECTIONS = {"mesh": MeshSpec, "geometry": BinHopper, "material": MaterialSpec,
 
 
 # --- loading ------------------------------------------------------------------------------
+MAX_INTEGER = 2 ** 31 - 1
 def _coerce(value, hint, where: str):
     """Check `value` against a dataclass field's type hint; ints are accepted as floats."""
     origin = typing.get_origin(hint)
@@ -566,6 +635,8 @@ def _coerce(value, hint, where: str):
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise SceneError(where, f"expected an integer, got {value!r}")
+        if abs(value) > MAX_INTEGER:  # PETSc and the step counters take 32-bit integers
+            raise SceneError(where, f"must lie in [-{MAX_INTEGER}, {MAX_INTEGER}], got {value}")
         return value
     if hint is bool:
         if not isinstance(value, bool):
