@@ -7,6 +7,7 @@ computed or written. `Scene.to_toml()` writes the fully resolved scene back out.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import tomllib
@@ -16,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import SceneError
+from .errors import SceneError, key_field
 from .expressions import constant_or_parse
-from .geometry import DEFAULT_MESHES, MAX_CELLS, BinHopper, estimated_cells
+from .geometry import DEFAULT_MESHES, LENGTH_RANGE, MAX_CELLS, BinHopper, estimated_cells
 from .material import MohrCoulomb
 
 PACKAGE_DIR = Path(__file__).resolve().parent
@@ -80,6 +81,8 @@ def _polygon_vertices(polygon) -> tuple:
             expression = constant_or_parse(value, (), where)  # SceneError if not constant
             number = float(expression.value())
             _require(math.isfinite(number), where, f"expected a finite number, got {value!r}")
+            _require(abs(number) <= LENGTH_RANGE[1], where, f"a coordinate lies in "
+                     f"[-{LENGTH_RANGE[1]:g}, {LENGTH_RANGE[1]:g}] m, got {value!r}")
             point.append(number)
         vertices.append(tuple(point))
     return tuple(vertices)
@@ -96,6 +99,8 @@ def _check_polygon(vertices, edges, size) -> None:
     points = np.asarray(vertices)
     span = float(np.ptp(points, axis=0).max())
     _require(span > 0, "mesh.polygon", "the vertices are all at one point")
+    _require(span >= LENGTH_RANGE[0], "mesh.polygon", f"the body spans {span:.3g} m, less "
+             f"than {LENGTH_RANGE[0]:g} m")
     lengths = np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1)
     _require(bool(np.all(lengths > 1e-9 * span)), "mesh.polygon", "two consecutive vertices coincide")
     x, y = points[:, 0], points[:, 1]
@@ -167,7 +172,7 @@ class MeshSpec:
             _require(len(pair) == 2 and isinstance(pair[0], str), "mesh.parameters",
                      f"expected name = value pairs, got {pair!r}")
             name, value = pair
-            where = f"mesh.parameters.{name}"
+            where = key_field("mesh.parameters", name)
             _require(name.isidentifier(), where, "must be a Python identifier: it is passed "
                      "to build_model() as a keyword argument")
             # Scalars only: a mesh needs sizes and names, and the TOML round trip stays exact.
@@ -514,7 +519,7 @@ def _prescribed(value, variables: tuple, where: str, key: str) -> None:
 
 
 def _validate_boundary(name: str, spec) -> None:
-    where = f"boundaries.{name}"
+    where = key_field("boundaries", name)
     if isinstance(spec, Friction):
         _require(spec.mu_w >= 0, f"{where}.mu_w", f"wall friction must be >= 0, got {spec.mu_w}")
         _within(spec.mu_w, "friction.mu_w", f"{where}.mu_w", "wall friction")
@@ -557,7 +562,7 @@ class Scene:
         if not (self.mesh.file or self.mesh.script or self.mesh.polygon):
             symmetry_lines = [n for n, s in self.boundaries.items() if isinstance(s, Symmetry)]
             if self.geometry.model == "full" and symmetry_lines:
-                raise SceneError(f"boundaries.{symmetry_lines[0]}",
+                raise SceneError(key_field("boundaries", symmetry_lines[0]),
                                  "the full bin-hopper model has no symmetry line")
             if self.geometry.sectioned and "symmetry" not in self.boundaries:
                 # The cut of a half model, the axis of an axisymmetric one: left unnamed it
@@ -668,9 +673,9 @@ def _build(cls, table, where: str):
     kwargs = {}
     for key, value in table.items():
         if key not in names:
-            raise SceneError(f"{where}.{key}",
+            raise SceneError(key_field(where, key),
                              f"unknown key (known: {', '.join(sorted(names))})")
-        kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
+        kwargs[key] = _coerce(value, hints[key], key_field(where, key))
     try:
         return cls(**kwargs)
     except SceneError:
@@ -683,7 +688,8 @@ def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
     known = set(SECTIONS) | {"name", "description", "boundaries"}
     for key in data:
         if key not in known:
-            raise SceneError(key, f"unknown key (known: {', '.join(sorted(known))})")
+            raise SceneError(key_field("", key),
+                             f"unknown key (known: {', '.join(sorted(known))})")
     kwargs = {}
     for key in ("name", "description"):
         if key in data:
@@ -696,29 +702,40 @@ def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
     if not isinstance(raw, dict):
         raise SceneError("boundaries", "expected a table of named boundaries")
     for name, table in raw.items():
-        where = f"boundaries.{name}"
+        where = key_field("boundaries", name)
         if not isinstance(table, dict) or "kind" not in table:
             raise SceneError(f"{where}.kind", "every boundary needs a kind "
                              f"({', '.join(BOUNDARY_KINDS)})")
         kind = table["kind"]
-        if kind not in BOUNDARY_KINDS:
+        if not isinstance(kind, str) or kind not in BOUNDARY_KINDS:  # a list is unhashable
             raise SceneError(f"{where}.kind",
-                             f"'{kind}' is not one of {', '.join(BOUNDARY_KINDS)}")
+                             f"{kind!r} is not one of {', '.join(BOUNDARY_KINDS)}")
         boundaries[name] = _build(BOUNDARY_KINDS[kind], table, where)
     kwargs["boundaries"] = boundaries
     return Scene(base_dir=str(base_dir), **kwargs)
 
 
+def _dotted(path) -> str:
+    field_name = ""
+    for part in path:
+        field_name = key_field(field_name, part)
+    return field_name
+
+
 def _parse_override(text: str) -> tuple[list[str], object]:
     if "=" not in text:
-        raise SceneError(text, "an override reads KEY=VALUE, e.g. material.E=5e7")
+        raise SceneError("--set", f"an override reads KEY=VALUE, e.g. material.E=5e7; got "
+                         f"{text!r}")
     key, raw = text.split("=", 1)
     key = key.strip()
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        parsed = tomllib.loads(f"v = {raw}")
     except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word is a string
-    return key.split("."), value
+        parsed = {"v": raw.strip()}  # a bare word is a string
+    if set(parsed) != {"v"}:  # "1\nw = 2": the rest would be dropped without a word
+        raise SceneError(_dotted(key.split(".")), f"the value {raw!r} is more than one "
+                         "TOML value")
+    return key.split("."), parsed["v"]
 
 
 def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
@@ -728,7 +745,7 @@ def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
         for part in path[:-1]:
             table = table.setdefault(part, {})
             if not isinstance(table, dict):
-                raise SceneError(".".join(path), "is not inside a table")
+                raise SceneError(_dotted(path), "is not inside a table")
         table[path[-1]] = value
     return data
 
@@ -783,13 +800,22 @@ def _toml_value(value) -> str:
     if isinstance(value, (int, float)):
         return repr(value)
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
-        return f'"{escaped}"'
+        return _toml_string(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if value is None:
         raise TypeError("TOML has no null")
     raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string: JSON's escapes are TOML's (control characters as \\uXXXX), but
+    for DEL, which TOML also refuses raw."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _toml_key(key: str) -> str:
+    return key_field("", key).replace("\x7f", "\\u007f")
 
 
 def dump_toml(data: dict, prefix: str = "") -> str:
@@ -799,10 +825,10 @@ def dump_toml(data: dict, prefix: str = "") -> str:
         if isinstance(value, dict):
             tables.append((key, value))
         elif value is not None:
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
     out = "\n".join(lines)
     for key, table in tables:
-        name = f"{prefix}{key}"
+        name = f"{prefix}{_toml_key(key)}"
         body = dump_toml(table, prefix=f"{name}.") if table else ""  # e.g. no mesh.parameters
         has_scalars = any(not isinstance(v, dict) for v in table.values())
         header = f"[{name}]\n" if has_scalars or not table else ""
