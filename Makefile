@@ -5,7 +5,7 @@ MPIRUN ?= mpirun
 OUT ?= results/discharge
 SUDO := $(shell [ "$$(id -u)" = 0 ] || echo sudo)
 DEBIAN_PACKAGES := python3-dolfinx python3-gmsh python3-h5py python3-mpi4py python3-petsc4py \
-	python3-pytest python3-matplotlib openmpi-bin libopenblas0-pthread gcc
+	python3-pytest python3-hypothesis python3-matplotlib openmpi-bin libopenblas0-pthread gcc
 # OpenMPI refuses root without these; oversubscribe lets -n exceed the cores.
 export OMPI_ALLOW_RUN_AS_ROOT := 1
 export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1

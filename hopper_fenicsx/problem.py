@@ -6,6 +6,7 @@
 from __future__ import annotations
 
 import contextlib
+import math
 import shutil
 import time
 import importlib.util
@@ -23,7 +24,8 @@ from petsc4py import PETSc
 from . import compat, forms, pruning
 from .boundaries import make_boundary
 from .errors import SceneError
-from .geometry import check_msh, physical_names, write_msh, write_polygon_msh
+from .geometry import (LENGTH_RANGE, MAX_CELLS, check_msh, physical_names, write_msh,
+                       write_polygon_msh)
 
 
 def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
@@ -77,19 +79,58 @@ def _mesh_from_script(script: Path, target: Path, parameters: dict) -> None:
     gmsh.initialize()
     try:
         gmsh.option.setNumber("General.Terminal", 0)
+        gmsh.option.setNumber("General.NoPopup", 1)  # never ask (it waited on stdin)
         try:
             module.build_model(**parameters)
         except Exception as error:
             raise SceneError("mesh.script", f"build_model() of {script.name} raised "
                              f"{_one_line(error)}") from None
+        field_name = "mesh.parameters" if parameters else "mesh.script"
+        _check_script_extent(script, field_name)
         try:
             gmsh.model.mesh.generate(2)
         except Exception as error:
             raise SceneError("mesh.script", f"gmsh cannot mesh the model of {script.name}: "
                              f"{_one_line(error)}") from None
+        triangles = sum(len(tags) for tags in gmsh.model.mesh.getElements(2)[1])
+        if triangles > MAX_CELLS:
+            raise SceneError(field_name, f"the model of {script.name} meshes into {triangles} "
+                             f"cells (limit {MAX_CELLS:.0e})")
         gmsh.write(str(target))
     finally:
         gmsh.finalize()
+
+
+def _check_script_extent(script: Path, field_name: str) -> None:
+    """Before gmsh meshes a script's model: its extent within geometry.LENGTH_RANGE (a
+    model 1e308 m wide crashed the process minutes later), and a floor on the cell size,
+    the uniform size that would make MAX_CELLS cells over its bounding box, so that
+    meshing ends in bounded time; the mesh is then refused if it has more than MAX_CELLS."""
+    import gmsh
+    x0, y0, _, x1, y1, _ = gmsh.model.getBoundingBox(-1, -1)
+    low, high = LENGTH_RANGE
+    corners = (x0, y0, x1, y1)
+    if not all(np.isfinite(corners)) or max(map(abs, corners)) > high \
+            or not low <= min(x1 - x0, y1 - y0):
+        raise SceneError(field_name, f"the model of {script.name} spans [{x0:.3g}, "
+                         f"{x1:.3g}] x [{y0:.3g}, {y1:.3g}] m; coordinates lie within "
+                         f"+-{high:g} m and a body spans at least {low:g} m each way")
+    floor = float(np.sqrt(2.3 * (x1 - x0) * (y1 - y0) / MAX_CELLS))
+    gmsh.option.setNumber("Mesh.MeshSizeMin", floor)
+    gmsh.model.mesh.generate(1)  # cheap: the boundary's edges show the sizes asked for
+    smallest = math.inf
+    tags, xyz, _ = gmsh.model.mesh.getNodes(-1, -1, includeBoundary=True)
+    coords = dict(zip(tags, np.asarray(xyz).reshape(-1, 3)))
+    for node_tags in gmsh.model.mesh.getElements(1)[2]:
+        pairs = np.asarray(node_tags).reshape(-1, 2)
+        if len(pairs):
+            a = np.array([coords[t] for t in pairs[:, 0]])
+            b = np.array([coords[t] for t in pairs[:, 1]])
+            smallest = min(smallest, float(np.linalg.norm(a - b, axis=1).min()))
+    if smallest < 1.01 * floor:
+        raise SceneError(field_name, f"the model of {script.name} asks for cells down to "
+                         f"{floor:.3g} m or smaller, which would make more than "
+                         f"{MAX_CELLS:.0e} cells")
 
 
 class Reaction(typing.NamedTuple):

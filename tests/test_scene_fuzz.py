@@ -108,12 +108,12 @@ def writes_nothing():
 
 
 def check_refusal(err: SceneError, data=None) -> None:
-    """The one-line message names a field: `field: message`, field dotted from a top key."""
+    """The one-line message names a field: `field: message`, field dotted from a top key
+    of a scene or of `data` (the scene's own keys, or the keys an override set)."""
     text = str(err)
     assert len(text.splitlines()) == 1, repr(text)
     assert err.field and text.startswith(f"{err.field}: "), repr(text)
-    known = TOP_KEYS | {"--set"} | ({key_field("", k) for k in data}
-                                    if isinstance(data, dict) else set())
+    known = TOP_KEYS | {"--set"} | {key_field("", k) for k in (data or ())}
     assert any(err.field == k or err.field.startswith((f"{k}.", f"{k}[")) for k in known), \
         f"{text!r} names no field"
 
@@ -344,7 +344,8 @@ overrides = st.lists(st.one_of(st.tuples(override_keys, override_values).map("="
 @example(scene="fill", sets=["output.times=[0.5, 2.0]"])
 def test_overrides_build_or_name_a_field(scene, sets):
     with writes_nothing():
-        count("overrides", check_scene(lambda: load_scene(scene, list(sets))))
+        tops = {text.split("=", 1)[0].strip().split(".")[0] for text in sets}
+        count("overrides", check_scene(lambda: load_scene(scene, list(sets)), tops))
 
 
 # --- [mesh.parameters] --------------------------------------------------------------------
@@ -393,12 +394,19 @@ def test_mesh_parameters_build_or_name_a_field(parameters):
         count("parameters", check_scene(lambda: scene_from_dict(copy.deepcopy(data)), data))
 
 
+# Values for the mesher: the nasty ones and text; no random sizes, which may ask for a
+# legal mesh of a million cells (a minute and a half to make).
+mesher_values = st.one_of(st.sampled_from([repr(v) for v in NASTY_NUMBERS] + [
+    "inf", "nan", "[]", "'a'", "true", "{a = 1}", "0.1", "-0.5"]), expressions.map(repr))
+
+
 @given(sets=st.lists(st.tuples(st.sampled_from(["width", "height", "size", "name", "depth"]),
-                               override_values).map(
+                               mesher_values).map(
     lambda p: f"mesh.parameters.{p[0]}={p[1]}"), min_size=1, max_size=2))
 @_examples(ci=12, long=60)
 @example(sets=["mesh.parameters.size=1e-300"])
 @example(sets=["mesh.parameters.width=1e308"])
+@example(sets=["mesh.parameters.width=1e-300"])
 def test_mesh_parameters_reach_the_mesher_cleanly(sets, tmp_path_factory):
     """The parameters go to the script's build_model() and gmsh: `validate` (the mesh and
     its names, before any output) answers with a mesh or a SceneError, in bounded time."""
