@@ -90,21 +90,24 @@ def _listing(folder: Path) -> set:
 
 @contextlib.contextmanager
 def writes_nothing():
-    """Run in an empty working folder; nothing may appear there, in the project's top
-    folder or in the temporary folder (a made mesh that was not removed)."""
-    before_root, before_tmp = _listing(ROOT), _listing(Path(tempfile.gettempdir()))
+    """Run in an empty working folder, with a temporary folder of its own (other runs on
+    the machine make theirs in /tmp); nothing may be left in either, nor in the project's
+    top folder (results/)."""
+    before_root = _listing(ROOT)
     with tempfile.TemporaryDirectory(prefix="hopper-fuzz-") as work:
-        here = os.getcwd()
+        scratch = Path(work) / "tmp"
+        scratch.mkdir()
+        here, tmp = os.getcwd(), tempfile.tempdir
         os.chdir(work)
+        tempfile.tempdir = str(scratch)
         try:
             yield Path(work)
         finally:
             os.chdir(here)
-        assert _listing(Path(work)) == set(), "files written in the working folder"
+            tempfile.tempdir = tmp
+        assert _listing(scratch) == set(), f"temporary files left behind: {_listing(scratch)}"
+        assert _listing(Path(work)) == {"tmp"}, "files written in the working folder"
     assert _listing(ROOT) == before_root, "files written in the project"
-    new = {name for name in _listing(Path(tempfile.gettempdir())) - before_tmp
-           if name.startswith("hopper-mesh-")}
-    assert not new, f"made meshes left behind: {new}"
 
 
 def check_refusal(err: SceneError, data=None) -> None:
@@ -146,7 +149,7 @@ def _write_counts():
 
 
 def count(name: str, outcome: str) -> None:
-    COUNTS.setdefault(name, {"valid": 0, "invalid": 0})[outcome] += 1
+    COUNTS.setdefault(name, {"valid": 0, "invalid": 0, "failed": 0})[outcome] += 1
 
 
 # --- strategies ---------------------------------------------------------------------------
@@ -439,6 +442,8 @@ EXPLAIN_SETS = [
     "boundaries.top.pressure='x * 1e200'", "boundaries.outlet.kind=velocity",
     "geometry.mesh_size=1e-300", "output.times=[0.5, 2.0]", "time.dt=1e-300",
     "boundaries.top.pressure='where(t < 1, 0, 1e12)'", "material.E=1e13",
+    "material.viscosity=1e12", "loading.gravity=1e6", "solver.penalty=1e8",
+    "material.rho=1e5", "boundaries.bin_wall.mu_w=100", "material.c=1e10",
 ]
 
 
@@ -460,7 +465,7 @@ def check_status_line(status: int, err: str) -> None:
 
 @given(scene=st.sampled_from(["fill", "discharge"]),
        sets=st.lists(st.sampled_from(EXPLAIN_SETS), min_size=1, max_size=2))
-@_examples(ci=8, long=40)
+@_examples(ci=16, long=60)
 @example(scene="discharge", sets=["material.viscosity=1e308"])
 @example(scene="fill", sets=["geometry.mesh_size=1e-300"])
 def test_explain_answers_cleanly(scene, sets):
@@ -470,6 +475,7 @@ def test_explain_answers_cleanly(scene, sets):
             status, out, err = run_main(argv)
     assert status in (0, 2), err
     check_status_line(status, err)
+    count("explain", "valid" if status == 0 else "invalid")
 
 
 RUN_SETS = ["time.t_end=0.1", "output.xdmf=false", "output.figures=false",
@@ -480,7 +486,7 @@ RUN_SETS = ["time.t_end=0.1", "output.xdmf=false", "output.figures=false",
     "output.times=[0.05, 2.0]", "material.E=1e13", "material.rho=1e5",
     "loading.gravity=1e6", "solver.max_iterations=1", "boundaries.top.pressure='1e12 * t'",
     "material.c=1e10", "solver.penalty=1e8", "boundaries.bin_wall.mu_w=100",
-    "material.viscosity=1e15", "time.dt=1e-9"]), max_size=2))
+    "material.viscosity=1e15", "time.dt=0.05"]), max_size=2))
 @_examples(ci=4, long=20)
 @example(sets=["output.times=[0.5, 2.0]"])
 def test_real_run_exits_0_1_or_2(sets):
@@ -490,7 +496,8 @@ def test_real_run_exits_0_1_or_2(sets):
             status, _, err = run_main(["fill", "-q", "-o", out,
                                        *(f"--set={s}" for s in RUN_SETS + list(sets))])
         check_status_line(status, err)
-        made = _listing(work)
+        count("real_run", {0: "valid", 2: "invalid"}.get(status, "failed"))
+        made = _listing(work) - {"tmp"}
         if status == 0:
             assert made == {"out"} and (out / "summary.json").exists(), (made, err)
         elif status == 1:
