@@ -15,7 +15,8 @@ def key_field(prefix: str, key) -> str:
     """The dotted field of `key` inside `prefix` ('' at the top), the key written as TOML
     writes it: bare when it is letters, digits, '_' and '-', else quoted ("" for the empty
     key, "a.b" for a key with a dot), so that every field is one visible line."""
-    text = key if isinstance(key, str) and _BARE_KEY.fullmatch(key) else json.dumps(str(key))
+    text = (key if isinstance(key, str) and _BARE_KEY.fullmatch(key)
+            else json.dumps(str(key), ensure_ascii=False))  # no surrogate pairs: TOML refuses them
     return f"{prefix}.{text}" if prefix else text
 
 

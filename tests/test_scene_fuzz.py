@@ -116,7 +116,8 @@ def check_refusal(err: SceneError, data=None) -> None:
     text = str(err)
     assert len(text.splitlines()) == 1, repr(text)
     assert err.field and text.startswith(f"{err.field}: "), repr(text)
-    known = TOP_KEYS | {"--set"} | {key_field("", k) for k in (data or ())}
+    # A key as a field: quoted unless bare, line breaks escaped (as SceneError does).
+    known = TOP_KEYS | {"--set"} | {SceneError(key_field("", k), "").field for k in data or ()}
     assert any(err.field == k or err.field.startswith((f"{k}.", f"{k}[")) for k in known), \
         f"{text!r} names no field"
 
@@ -298,7 +299,7 @@ def near_valid_scenes(draw):
 
 # --- in-process scene loading -------------------------------------------------------------
 @given(data=near_valid_scenes())
-@_examples(ci=600)
+@_examples(ci=1500)
 @example(data=apply_overrides(_raw(SCENE_DIR / "fill.toml"), ["geometry.mesh_size=1e-300"]))
 @example(data=apply_overrides(_raw(SCENE_DIR / "fill.toml"), ["output.times=[0.5, 2.0]"]))
 @example(data=apply_overrides(_raw(SCENE_DIR / "discharge.toml"),
@@ -336,12 +337,18 @@ override_values = st.one_of(
                                                         "1\nx = 2", "'a' 'b'", "[1, 'a']"]),
     numbers.map(repr), expressions, st.text(max_size=15),
     expressions.map(lambda text: f"'{text}'"))
-overrides = st.lists(st.one_of(st.tuples(override_keys, override_values).map("=".join),
-                               st.text(max_size=10)), min_size=1, max_size=3)
+# A known key at a plausible number: most such scenes are valid, so the valid side is
+# fuzzed too (ranges crossed with each other: psi against phi, dt_min against dt, ...).
+plausible = st.tuples(st.sampled_from(KNOWN_KEYS), st.one_of(
+    st.floats(1e-3, 1e3).map(repr), st.integers(0, 300).map(str),
+    st.sampled_from(["true", "false", "'elastic'", "'mohr_coulomb'", "[]", "[0.1]"]))).map(
+    "=".join)
+overrides = st.lists(st.one_of(plausible, st.tuples(override_keys, override_values).map(
+    "=".join), st.text(max_size=10)), min_size=1, max_size=3)
 
 
 @given(scene=st.sampled_from([str(p) for p in SCENE_FILES]), sets=overrides)
-@_examples(ci=500)
+@_examples(ci=1500)
 @example(scene="fill", sets=["geometry.mesh_size=1e-300"])
 @example(scene="discharge", sets=["material.viscosity=1e308"])
 @example(scene="fill", sets=["output.times=[0.5, 2.0]"])
@@ -390,7 +397,8 @@ parameter_tables = st.one_of(
 
 
 @given(parameters=parameter_tables)
-@_examples(ci=400)
+@_examples(ci=1000)
+@example(parameters={"\U00010900": 0})  # an identifier outside the BMP: scene.toml kept it
 def test_mesh_parameters_build_or_name_a_field(parameters):
     data = script_scene(parameters)
     with writes_nothing():
@@ -434,16 +442,17 @@ def scene_comm():
 
 # --- run.py --explain and short runs, in-process ------------------------------------------
 COARSE = ["geometry.mesh_size=0.25"]
-EXPLAIN_SETS = [
-    "material.viscosity=1e308", "material.viscosity=1e200", "material.viscosity=1e15",
-    "material.E=1e308", "material.E=-1e308", "material.rho=1e308", "loading.gravity=1e308",
-    "material.c=1e308", "solver.penalty=1e308", "boundaries.bin_wall.mu_w=1e308",
-    "boundaries.top.pressure=1e308", "boundaries.top.pressure='t * 1e200 * 1e200'",
-    "boundaries.top.pressure='x * 1e200'", "boundaries.outlet.kind=velocity",
+EXPLAIN_SETS = [  # valid and invalid alternate: Hypothesis favours the first entries
+    "material.viscosity=1e12", "material.viscosity=1e308", "material.E=1e13",
+    "material.E=1e308", "loading.gravity=1e6", "material.E=-1e308", "solver.penalty=1e8",
+    "material.rho=1e308", "material.rho=1e5", "loading.gravity=1e308",
+    "boundaries.bin_wall.mu_w=100", "material.c=1e308", "material.c=1e10",
+    "solver.penalty=1e308", "boundaries.top.pressure='x * 1e200'",
+    "boundaries.bin_wall.mu_w=1e308", "boundaries.top.pressure='where(t < 1, 0, 1e12)'",
+    "boundaries.top.pressure=1e308", "boundaries.outlet.kind=velocity",
+    "boundaries.top.pressure='t * 1e200 * 1e200'", "material.viscosity=1e15",
     "geometry.mesh_size=1e-300", "output.times=[0.5, 2.0]", "time.dt=1e-300",
-    "boundaries.top.pressure='where(t < 1, 0, 1e12)'", "material.E=1e13",
-    "material.viscosity=1e12", "loading.gravity=1e6", "solver.penalty=1e8",
-    "material.rho=1e5", "boundaries.bin_wall.mu_w=100", "material.c=1e10",
+    "material.viscosity=1e200",
 ]
 
 
