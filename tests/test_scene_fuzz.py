@@ -487,6 +487,35 @@ def test_explain_answers_cleanly(scene, sets):
     count("explain", "valid" if status == 0 else "invalid")
 
 
+@st.composite
+def coarse_scenes(draw):
+    """A fuzzed scene as a file's text, on a coarse mesh (a fine one may take minutes to
+    make, legitimately): the valid side of `--explain`."""
+    data = draw(near_valid_scenes())
+    if isinstance(data.get("geometry"), dict):
+        data["geometry"]["mesh_size"] = 0.25
+    return data
+
+
+@given(data=coarse_scenes())
+@_examples(ci=20, long=300)
+def test_explain_of_fuzzed_scene_files(data, tmp_path_factory):
+    """A scene that loads is built by --explain (mesh, spaces, forms, kernels) or refused in
+    one line (its mesh lacks a boundary it names, ...); written as a file and read back."""
+    try:
+        scene = scene_from_dict(copy.deepcopy(data))
+    except SceneError:
+        return
+    path = tmp_path_factory.mktemp("scene") / "fuzzed.toml"
+    path.write_text(scene.to_toml())
+    with writes_nothing():
+        with no_hang(300):
+            status, out, err = run_main([path, "--explain"])
+    assert status in (0, 2), err
+    check_status_line(status, err)
+    count("explain_files", "valid" if status == 0 else "invalid")
+
+
 RUN_SETS = ["time.t_end=0.1", "output.xdmf=false", "output.figures=false",
             "output.times=[]", *COARSE]
 
