@@ -516,6 +516,44 @@ def test_explain_of_fuzzed_scene_files(data, tmp_path_factory):
     count("explain_files", "valid" if status == 0 else "invalid")
 
 
+def check_run_folder(status: int, err: str, work: Path) -> None:
+    """Exit 0: DIR with its summary; 1: DIR.failed and one line naming the step; 2: no
+    folder at all. The folders are removed afterwards."""
+    import shutil
+    check_status_line(status, err)
+    made = _listing(work) - {"tmp"}
+    if status == 0:
+        assert made == {"out"} and (work / "out" / "summary.json").exists(), (made, err)
+    elif status == 1:
+        assert made == {"out.failed"}, (made, err)
+        assert len(err.strip().splitlines()) == 1, err
+    else:
+        assert status == 2 and made == set(), (status, made, err)
+    for name in made:  # writes_nothing asks for an empty working folder at the end
+        shutil.rmtree(work / name)
+
+
+@given(data=coarse_scenes())
+@_examples(ci=6, long=60)
+def test_one_step_of_fuzzed_scene_files(data, tmp_path_factory):
+    """A scene that loads, run for one step (its end time set to its dt)."""
+    for table, key, value in (("time", "t_end", None), ("output", "times", []),
+                              ("output", "xdmf", False), ("output", "figures", False)):
+        if isinstance(data.get(table), dict):
+            data[table][key] = data[table].get("dt", 0.1) if value is None else value
+    try:
+        scene = scene_from_dict(copy.deepcopy(data))
+    except SceneError:
+        return
+    path = tmp_path_factory.mktemp("scene") / "fuzzed.toml"
+    path.write_text(scene.to_toml())
+    with writes_nothing() as work:
+        with no_hang(300):
+            status, _, err = run_main([path, "-q", "-o", work / "out"])
+        count("run_files", {0: "valid", 2: "invalid"}.get(status, "failed"))
+        check_run_folder(status, err, work)
+
+
 RUN_SETS = ["time.t_end=0.1", "output.xdmf=false", "output.figures=false",
             "output.times=[]", *COARSE]
 
@@ -533,19 +571,8 @@ def test_real_run_exits_0_1_or_2(sets):
         with no_hang(300):
             status, _, err = run_main(["fill", "-q", "-o", out,
                                        *(f"--set={s}" for s in RUN_SETS + list(sets))])
-        check_status_line(status, err)
         count("real_run", {0: "valid", 2: "invalid"}.get(status, "failed"))
-        made = _listing(work) - {"tmp"}
-        if status == 0:
-            assert made == {"out"} and (out / "summary.json").exists(), (made, err)
-        elif status == 1:
-            assert made == {"out.failed"}, (made, err)
-            assert len(err.strip().splitlines()) == 1, err
-        else:
-            assert status == 2 and made == set(), (status, made, err)
-        for name in made:  # writes_nothing asks for an empty working folder at the end
-            import shutil
-            shutil.rmtree(work / name)
+        check_run_folder(status, err, work)
 
 
 # --- regressions the fuzzer found ---------------------------------------------------------
