@@ -182,7 +182,8 @@ class BinHopper:
     def hopper_height(self) -> float:
         """Height of the converging hopper section, outlet to transition."""
         half_gap = 0.5 * (self.bin_width - self.outlet_width)
-        return half_gap / math.tan(math.radians(self.half_angle))
+        slope = math.tan(math.radians(self.half_angle))  # 0 for a subnormal angle
+        return half_gap / slope if slope > 0 else math.inf
 
     @property
     def transition_y(self) -> float:

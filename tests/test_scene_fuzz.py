@@ -584,6 +584,7 @@ def test_real_run_exits_0_1_or_2(sets):
     ("discharge", "solver.penalty=1e308", "solver.penalty"),
     ("discharge", "boundaries.top.pressure='1e200 * 1e200'", "boundaries.top.pressure"),
     ("discharge", "geometry.half_angle=1e-300", "geometry.half_angle"),
+    ("discharge", "geometry.half_angle=5e-324", "geometry.half_angle"),  # tan(radians()) = 0
     ("discharge", "geometry.outlet_refinement=1e-300", "geometry.outlet_refinement"),
     ("discharge", "solver.max_iterations=9223372036854775807", "solver.max_iterations"),
 ])
