@@ -12,18 +12,28 @@ fully resolved (`load_scene(name).to_dict()`), and crossed with mutations: any k
 replaced (zero, negative, subnormal, huge, +-inf, nan, empty strings and lists, wrong types,
 expressions made of random tokens and of random depth: hopper_fenicsx/expressions.py), a
 number scaled by 10^k, keys deleted, unknown keys added, tables replaced or removed,
-boundary kinds changed. In-process `scene_from_dict` and `load_scene(name, overrides)` take
-most examples; `run.py --explain` (which builds the forms and compiles their kernels) a
-small sample through `runner.main`, and a few short real runs (one step of the fill on a
-coarse mesh) check the exit status is 0, 1 or 2 and the output folder rules: exit 2 makes
-no folder, exit 0 the folder with summary.json, exit 1 keeps DIR.failed.
+boundary kinds changed. In-process `scene_from_dict`, `load_scene(name, overrides)` and a
+script scene's [mesh.parameters] table take most examples (1000-1500 each in ci). Through
+`runner.main`: `run.py --explain` (which meshes and builds the forms and compiles their
+kernels) of a small sample of --set cases and of fuzzed scenes that load, written as
+files; the mesh script's build_model() under fuzzed parameters (`runner.validate`); and
+short real runs (one step, coarse mesh) that check the exit status is 0, 1 or 2 and the
+output folder rules: exit 2 makes no folder, exit 0 DIR with summary.json, exit 1 only
+DIR.failed and one line.
 
-Profiles, chosen by HOPPER_FUZZ_PROFILE:
-  ci   (the default) derandomized (a fixed seed: the same examples on every run, the
-       database off), a bounded number of examples per property: about a minute here;
-  long at least 5000 examples per in-process property, also derandomized, to be run by hand:
-       HOPPER_FUZZ_PROFILE=long /usr/bin/python3 -m pytest -q tests/test_scene_fuzz.py
-           -k "not explain and not real_run" -p no:cacheprovider
+Profiles, chosen by HOPPER_FUZZ_PROFILE (the module registers both; neither is loaded
+globally, each test takes its settings from the chosen one):
+  ci   (the default) derandomized: a fixed seed (Hypothesis derives it from each test), so
+       the same examples on every run, with the example database off; bounded counts;
+       about 20-30 s here for the whole module;
+  long derandomized too, 5000 examples per in-process property (300 --explain of fuzzed
+       files, 60 one-step runs, 60 --explain --set cases), by hand; about 2-3 minutes:
+       HOPPER_FUZZ_PROFILE=long HOPPER_FUZZ_COUNTS=counts.json
+           /usr/bin/python3 -m pytest -q tests/test_scene_fuzz.py -p no:cacheprovider
+       (one command line)
+HOPPER_FUZZ_COUNTS=FILE writes each property's valid / invalid (/ failed: exit 1) example
+counts as JSON (replays included). For other seeds, change derandomize in _COMMON to False
+and pass --hypothesis-seed=N (how the subnormal half_angle below was found).
 The examples the fuzzer shrank to are kept below as explicit regression tests.
 """
 from __future__ import annotations
