@@ -39,9 +39,9 @@ def _require(condition: bool, field_name: str, message: str) -> None:
 # inf does not compile, and the solver's scales (the fill's weight, the wall stiffness)
 # must neither overflow nor vanish. Lower bounds belong to inputs that are divided by.
 RANGES = {
-    "material.rho": (1e-2, 1e5),  # kg/m3
+    "material.rho": (1e-2, 1e7),  # kg/m3 (the stability atlas loads 1.6e5)
     "material.E": (1.0, 1e13),  # Pa
-    "material.c": (0.0, 1e10),  # Pa
+    "material.c": (0.0, 1e14),  # Pa (1e12: a Mohr-Coulomb fill that never yields)
     "material.viscosity": (0.0, 1e15),  # Pa s
     "loading.gravity": (0.0, 1e6),  # m/s2
     "loading.ramp_time": (0.0, 1e9),  # s
@@ -57,6 +57,9 @@ RANGES = {
     "velocity": (-1e3, 1e3),
     "traction": (-1e12, 1e12),
 }
+
+
+MIN_FRICTION_ANGLE = 1e-6  # degrees (c cot(phi) at c = 1e14 Pa: 6e21 Pa)
 
 
 def _within(value: float, key: str, field_name: str, what: str = "", unit: str = "") -> None:
@@ -222,6 +225,10 @@ class MaterialSpec:
                  f"Poisson's ratio must lie in (-1, 0.5), got {self.nu}")
         _require(0.0 <= self.phi < 90.0, "material.phi",
                  f"friction angle must lie in [0, 90) degrees, got {self.phi}")
+        # c cot(phi), the apex, stays finite: a subnormal angle has sin(radians()) = 0.
+        _require(self.phi == 0.0 or self.phi >= MIN_FRICTION_ANGLE, "material.phi",
+                 f"friction angle must be 0 or >= {MIN_FRICTION_ANGLE:g} degrees, got "
+                 f"{self.phi}")
         _require(0.0 <= self.psi <= self.phi, "material.psi",
                  f"dilatancy angle must lie in [0, phi={self.phi}], got {self.psi}")
         _require(self.c >= 0, "material.c", f"cohesion must be >= 0, got {self.c}")

@@ -564,6 +564,15 @@ def test_one_step_of_fuzzed_scene_files(data, tmp_path_factory):
         check_run_folder(status, err, work)
 
 
+def test_a_near_zero_friction_angle_runs(tmp_path):
+    """The smallest friction angle allowed, at the largest cohesion, runs (the apex is
+    finite)."""
+    status, _, err = run_main(["fill", "-q", "-o", tmp_path / "out", *(f"--set={s}" for s in (
+        "material.phi=1e-6", "material.c=1e14", "time.t_end=0.1", "output.xdmf=false",
+        "output.figures=false", *COARSE))])
+    assert status == 0, err
+
+
 RUN_SETS = ["time.t_end=0.1", "output.xdmf=false", "output.figures=false",
             "output.times=[]", *COARSE]
 
@@ -595,6 +604,7 @@ def test_real_run_exits_0_1_or_2(sets):
     ("discharge", "boundaries.top.pressure='1e200 * 1e200'", "boundaries.top.pressure"),
     ("discharge", "geometry.half_angle=1e-300", "geometry.half_angle"),
     ("discharge", "geometry.half_angle=5e-324", "geometry.half_angle"),  # tan(radians()) = 0
+    ("fill", "material.phi=5e-324", "material.phi"),  # c cot(phi): ZeroDivisionError mid-run
     ("discharge", "geometry.outlet_refinement=1e-300", "geometry.outlet_refinement"),
     ("discharge", "solver.max_iterations=9223372036854775807", "solver.max_iterations"),
 ])
