@@ -26,6 +26,7 @@ import dataclasses
 import math
 import numbers
 import operator
+import warnings
 
 import numpy as np
 
@@ -279,8 +280,12 @@ def parse(text: str, variables: tuple[str, ...], field: str) -> Expression:
     if deepest > MAX_NESTING:
         raise SceneError(field, f"brackets nested deeper than {MAX_NESTING} levels")
     try:
-        tree = ast.parse(source, mode="eval").body
-    except SyntaxError as error:
+        # A SyntaxWarning ("1and t": invalid decimal literal) would be a second line on
+        # stderr: as an error it is refused like any other bad syntax.
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", SyntaxWarning)
+            tree = ast.parse(source, mode="eval").body
+    except (SyntaxError, SyntaxWarning) as error:
         column = f" at column {error.offset}" if error.offset else ""
         raise SceneError(field, f"invalid syntax in {_one_line(repr(source))}: "
                          f"{_one_line(str(error.msg))}{column}") from None

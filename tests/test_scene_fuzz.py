@@ -615,6 +615,14 @@ def test_regressions_name_their_field(scene, override, field):
     check_refusal(caught.value)
 
 
+def test_a_syntax_warning_is_a_refusal_not_a_second_line(capsys):
+    """Python warns of "1and t" (invalid decimal literal) on stderr, above the one line."""
+    status, _, err = run_main(["fill", "--explain", "--set=boundaries.top.pressure='1and t'"])
+    assert status == 2 and len(err.strip().splitlines()) == 1, err
+    assert "boundaries.top.pressure: invalid syntax" in err
+    assert capsys.readouterr().err == ""
+
+
 def test_a_folded_constant_that_overflows_names_its_field():
     """UFL folds "t * 1e200 * 1e200" with t a constant into one literal: inf in C."""
     import ufl
