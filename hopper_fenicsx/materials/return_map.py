@@ -54,6 +54,7 @@ TENSION_CUTOFF = 5  # only with MohrCoulomb.tension_cutoff set
 
 # Voigt weights of the tensor-shear 4-vector in a double contraction.
 _W = np.array([1.0, 1.0, 1.0, 2.0])
+MIN_FRICTION_ANGLE = 1e-6  # degrees (c cot(phi) at c = 1e14 Pa: 6e21 Pa)
 
 # Relative gap below which two in-plane principal stresses are treated as
 # equal when the tangent's spin term is formed (it then uses its limit).
@@ -99,6 +100,10 @@ class MohrCoulomb:
         phi, psi, c = (number(n) for n in ("phi", "psi", "c"))
         if not 0.0 <= phi < 90.0:
             raise SceneError("material.phi", f"friction angle must be in [0, 90) degrees, got {phi}")
+        if 0.0 < phi < MIN_FRICTION_ANGLE:  # sin(radians()) of a subnormal angle is 0
+            raise SceneError("material.phi", f"friction angle must be 0 or >= "
+                             f"{MIN_FRICTION_ANGLE:g} degrees (the apex c cot(phi) stays "
+                             f"finite), got {phi}")
         if not 0.0 <= psi <= phi:
             raise SceneError(
                 "material.psi", f"dilatancy angle must be in [0, phi] = [0, {phi}] degrees, got {psi}"

@@ -6,7 +6,6 @@
 """
 from __future__ import annotations
 
-import sys
 import time
 from dataclasses import dataclass
 from pathlib import Path
@@ -90,7 +89,6 @@ def _run(scene, directory, comm, quiet, mesh_file, resume, stop_requested,
     problem, loop, extra, first = _begin(scene, folder, comm, log, quiet, mesh_file, resume,
                                          preceding, stop_requested, prune)
     folder.open(problem, extra, log)
-    _warn_late_outputs(scene, comm, log, quiet)
     log(f"{scene.name}: {problem.dofs} velocity dofs on {comm.size} rank(s); "
         f"terms: {', '.join(problem.term_names())}")
     # time.error_estimate: this run's window means, for the companion at 2 dt to meet.
@@ -170,14 +168,3 @@ def _begin(scene, folder, comm, log, quiet, mesh_file, resume, preceding, stop_r
             folder.discard()  # e.g. an initial velocity that is not finite on the mesh
         raise
     return problem, loop, extra, first
-
-
-def _warn_late_outputs(scene, comm, log, quiet) -> None:
-    late = [t for t in scene.output.times if t > scene.time.t_end * (1 + 1e-12)]
-    if late:  # shown even with -q: a time asked for that will not come
-        line = (f"{scene.name}: output.times after t_end = {scene.time.t_end:g} s are not "
-                f"reached: {', '.join(f'{t:g}' for t in late)}")
-        if quiet:
-            drive.rank0_print(comm)(f"warning: {line}", file=sys.stderr)
-        else:
-            log(line)

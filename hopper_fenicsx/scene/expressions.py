@@ -26,6 +26,7 @@ import dataclasses
 import math
 import numbers
 import operator
+import warnings
 
 import numpy as np
 
@@ -245,7 +246,16 @@ class Expression:
                "tanh": ufl.tanh, "min": ufl.min_value, "max": ufl.max_value,
                "where": ufl.conditional, "<": ufl.lt, "<=": ufl.le, ">": ufl.gt, ">=": ufl.ge}
         # Leaves are wrapped so that the result is always a UFL expression, even for floats.
-        return _evaluate(self.tree, self._env(symbols, ufl.as_ufl), ops)
+        result = _evaluate(self.tree, self._env(symbols, ufl.as_ufl), ops)
+        # UFL folds constant parts ("1e200 * 1e200", also with a Constant t folded in) into
+        # one literal of the generated C, where inf or nan does not compile.
+        from ufl.constantvalue import ScalarValue
+        from ufl.corealg.traversal import unique_pre_traversal
+        for node in unique_pre_traversal(ufl.as_ufl(result)):
+            if isinstance(node, ScalarValue) and not math.isfinite(float(node.value())):
+                raise SceneError(self.field, f"{_one_line(repr(self.source))} has a constant "
+                                 f"part that is not finite ({float(node.value())})")
+        return result
 
 
 def parse(text: str, variables: tuple[str, ...], field: str) -> Expression:
@@ -270,8 +280,12 @@ def parse(text: str, variables: tuple[str, ...], field: str) -> Expression:
     if deepest > MAX_NESTING:
         raise SceneError(field, f"brackets nested deeper than {MAX_NESTING} levels")
     try:
-        tree = ast.parse(source, mode="eval").body
-    except SyntaxError as error:
+        # A SyntaxWarning ("1and t": invalid decimal literal) would be a second line on
+        # stderr: as an error it is refused like any other bad syntax.
+        with warnings.catch_warnings():
+            warnings.simplefilter("error", SyntaxWarning)
+            tree = ast.parse(source, mode="eval").body
+    except (SyntaxError, SyntaxWarning) as error:
         column = f" at column {error.offset}" if error.offset else ""
         raise SceneError(field, f"invalid syntax in {_one_line(repr(source))}: "
                          f"{_one_line(str(error.msg))}{column}") from None

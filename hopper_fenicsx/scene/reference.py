@@ -86,13 +86,20 @@ def _cell(text: str) -> str:
     return text.replace("|", "\\|")
 
 
-def table_rows(cls, skip: tuple = ()) -> list[str]:
+def _magnitude(table: str, key: str) -> str:
+    """The bounds spec.RANGES puts on a key's magnitude, as text ('' where none)."""
+    found = spec.RANGES.get(f"{table}.{key}")
+    return "" if found is None else f"; within [{found[0]:g}, {found[1]:g}]"
+
+
+def table_rows(cls, skip: tuple = (), table: str = "") -> list[str]:
     hints = typing.get_type_hints(cls)
     rows = ["| key | type | default | allowed values | meaning |", "|---|---|---|---|---|"]
     for f in dataclasses.fields(cls):
         if f.name in skip:
             continue
         allowed, meaning = cls.FIELD_DOC[f.name]
+        allowed += _magnitude(table, f.name)
         rows.append(f"| `{f.name}` | {type_name(hints[f.name])} | `{_cell(default_text(f))}` "
                     f"| {_cell(allowed)} | {_cell(meaning)} |")
     return rows
@@ -126,7 +133,7 @@ def render() -> str:
     out.append("")
     for name, cls in TABLES:
         out += [f"## {name}", "", f"`[{name}]`: {spec.Scene.FIELD_DOC[name][1]}.", ""]
-        out += table_rows(cls) + [""]
+        out += table_rows(cls, table=name) + [""]
     out += ["## boundaries.NAME", "",
             "`[boundaries.NAME]`, one table per named boundary of the mesh (a scene needs at "
             "least one): " + spec.Scene.FIELD_DOC["boundaries"][1] + ". `kind` chooses the "
@@ -143,7 +150,7 @@ def render() -> str:
         meaning = cls.FIELD_DOC["kind"][1]
         out += [f"### kind = \"{kind}\"", "", f"{meaning[0].upper()}{meaning[1:]}.", ""]
         keys = [f for f in dataclasses.fields(cls) if f.name != "kind"]
-        out += table_rows(cls, skip=("kind",)) + [""] if keys else ["No other keys.", ""]
+        out += table_rows(cls, skip=("kind",), table=kind) + [""] if keys else ["No other keys.", ""]
     return "\n".join(out).rstrip() + "\n"
 
 

@@ -7,6 +7,7 @@ computed or written. `Scene.to_toml()` writes the fully resolved scene back out.
 from __future__ import annotations
 
 import dataclasses
+import json
 import math
 import re
 import tomllib
@@ -16,9 +17,9 @@ from pathlib import Path
 
 import numpy as np
 
-from hopper_fenicsx.errors import SceneError
+from hopper_fenicsx.errors import SceneError, key_field
 from hopper_fenicsx.scene.expressions import constant_or_parse
-from hopper_fenicsx.scene.geometry import (DEFAULT_MESHES, MAX_CELLS, NO_ROLE, ROLES, BinHopper,
+from hopper_fenicsx.scene.geometry import (DEFAULT_MESHES, LENGTH_RANGE, MAX_CELLS, NO_ROLE, ROLES, BinHopper,
                                            estimated_cells, polygon_bin_hopper)
 from hopper_fenicsx.materials import interface as materials
 
@@ -30,6 +31,42 @@ MESH_DIR = PACKAGE_DIR.parent / "meshes"
 def _require(condition: bool, field_name: str, message: str) -> None:
     if not condition:
         raise SceneError(field_name, message)
+
+
+# The range of each physical input (SI units). A scene outside them is no silo: the bounds
+# are orders of magnitude beyond any granular material, wall or load, and they keep every
+# constant derived from them finite. The forms inline those constants (2 mu, the dashpot's
+# ratio * E * dt, penalty * E / h, rho / dt, ...) into generated C, where an overflow to
+# inf does not compile, and the solver's scales (the fill's weight, the wall stiffness)
+# must neither overflow nor vanish. Lower bounds belong to inputs that are divided by.
+RANGES = {
+    "material.rho": (1e-2, 1e7),  # kg/m3 (the stability atlas loads 1.6e5)
+    "material.E": (1.0, 1e13),  # Pa
+    "material.c": (0.0, 1e14),  # Pa (1e12: a Mohr-Coulomb fill that never yields)
+    "material.viscosity": (0.0, 1e15),  # Pa s
+    "loading.gravity": (0.0, 1e6),  # m/s2
+    "loading.ramp_time": (0.0, 1e9),  # s
+    "time.dt": (1e-9, 1e6),  # s
+    "time.t_end": (1e-9, 1e9),  # s
+    "time.max_cfl": (0.0, 1e3),
+    "solver.penalty": (1e-6, 1e8),
+    "solver.rtol": (1e-300, 1.0),
+    "solver.atol": (1e-300, 1e6),
+    "solver.divergence_factor": (1.0, 1e100),
+    "friction.mu_w": (0.0, 100.0),
+    # A prescribed velocity (m/s) and a traction (Pa) given as numbers.
+    "velocity": (-1e3, 1e3),
+    "traction": (-1e12, 1e12),
+}
+
+
+
+
+def _within(value: float, key: str, field_name: str, what: str = "", unit: str = "") -> None:
+    """SceneError unless RANGES[key]'s low <= value <= high."""
+    low, high = RANGES[key]
+    _require(low <= value <= high, field_name, f"{what + ' ' if what else ''}must lie in "
+             f"[{low:g}, {high:g}]{' ' + unit if unit else ''}, got {value!r}")
 
 
 def _polygon_vertices(polygon) -> tuple:
@@ -47,6 +84,8 @@ def _polygon_vertices(polygon) -> tuple:
             expression = constant_or_parse(value, (), where)  # SceneError if not constant
             number = float(expression.value())
             _require(math.isfinite(number), where, f"expected a finite number, got {value!r}")
+            _require(abs(number) <= LENGTH_RANGE[1], where, f"a coordinate lies in "
+                     f"[-{LENGTH_RANGE[1]:g}, {LENGTH_RANGE[1]:g}] m, got {value!r}")
             point.append(number)
         vertices.append(tuple(point))
     return tuple(vertices)
@@ -63,6 +102,8 @@ def _check_polygon(vertices, edges, size) -> None:
     points = np.asarray(vertices)
     span = float(np.ptp(points, axis=0).max())
     _require(span > 0, "mesh.polygon", "the vertices are all at one point")
+    _require(span >= LENGTH_RANGE[0], "mesh.polygon", f"the body spans {span:.3g} m, less "
+             f"than {LENGTH_RANGE[0]:g} m")
     lengths = np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1)
     _require(bool(np.all(lengths > 1e-9 * span)), "mesh.polygon", "two consecutive vertices coincide")
     x, y = points[:, 0], points[:, 1]
@@ -152,7 +193,7 @@ class MeshSpec:
             _require(len(pair) == 2 and isinstance(pair[0], str), "mesh.parameters",
                      f"expected name = value pairs, got {pair!r}")
             name, value = pair
-            where = f"mesh.parameters.{name}"
+            where = key_field("mesh.parameters", name)
             _require(name.isidentifier(), where, "must be a Python identifier: it is passed "
                      "to build_model() as a keyword argument")
             # Scalars only: a mesh needs sizes and names, and the TOML round trip stays exact.
@@ -214,6 +255,14 @@ class MaterialSpec:
 
     def __post_init__(self):
         _require(self.rho > 0, "material.rho", f"density must be > 0, got {self.rho}")
+        # Magnitudes whose derived constants stay finite (RANGES); each law owns the rest of
+        # its parameters' ranges (materials.interface).
+        _within(self.rho, "material.rho", "material.rho", "density", "kg/m3")
+        for name, what, unit in (("E", "Young's modulus", "Pa"), ("c", "cohesion", "Pa"),
+                                 ("viscosity", "viscosity", "Pa s")):
+            value = getattr(self, name)
+            if isinstance(value, (int, float)) and math.isfinite(value) and value >= 0:
+                _within(value, f"material.{name}", f"material.{name}", what, unit)
         if self.tension_cutoff_or_none is not None:
             # Not silently ignored: an elastic material has no yield surface to cut.
             _require(self.model == "mohr_coulomb", "material.tension_cutoff",
@@ -262,6 +311,8 @@ class LoadingSpec:
     def __post_init__(self):
         _require(self.gravity >= 0, "loading.gravity", f"must be >= 0, got {self.gravity}")
         _require(self.ramp_time >= 0, "loading.ramp_time", f"must be >= 0, got {self.ramp_time}")
+        _within(self.gravity, "loading.gravity", "loading.gravity", unit="m/s2")
+        _within(self.ramp_time, "loading.ramp_time", "loading.ramp_time", unit="s")
 
     def gravity_at(self, t: float) -> float:
         if self.ramp_time == 0:
@@ -294,7 +345,8 @@ class InitialSpec:
     def __post_init__(self):
         _require(len(self.velocity) in (0, 2), "initial.velocity",
                  "needs two components [vx, vy] (or none: at rest)")
-        self.velocity_expressions()  # a bad expression is a scene error now, not mid-run
+        for value in self.velocity:  # a bad expression is a scene error now, not mid-run
+            _prescribed(value, INITIAL_VELOCITY_VARIABLES, "initial.velocity", "velocity")
 
     def velocity_expressions(self) -> tuple:
         """The components as `expressions.Expression`s in x, y (empty: at rest)."""
@@ -329,11 +381,18 @@ class TimeSpec:
 
     def __post_init__(self):
         _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")
+        _within(self.dt, "time.dt", "time.dt", unit="s")
         _require(self.t_end > 0, "time.t_end", f"must be > 0, got {self.t_end}")
+        _within(self.t_end, "time.t_end", "time.t_end", unit="s")
         _require(0 <= self.dt_min <= self.dt, "time.dt_min",
                  f"must lie in [0, dt = {self.dt}], got {self.dt_min}")
+        # A floor far below dt would halve a failing step a thousand times before giving up.
+        floor = RANGES["time.dt"][0]
+        _require(self.dt_min == 0 or self.dt_min >= floor, "time.dt_min",
+                 f"must be 0 (dt / 64) or >= {floor:g} s, got {self.dt_min}")
         _require(self.grow_after >= 1, "time.grow_after", f"must be >= 1, got {self.grow_after}")
         _require(0 <= self.max_cfl, "time.max_cfl", f"must be >= 0, got {self.max_cfl}")
+        _within(self.max_cfl, "time.max_cfl", "time.max_cfl")
 
     @property
     def dt_floor(self) -> float:
@@ -467,10 +526,14 @@ class SolverSpec:
         _require(self.stall_iterations >= 0, "solver.stall_iterations", "must be >= 0")
         _require(self.creep_iterations >= 0, "solver.creep_iterations", "must be >= 0")
         _require(self.rtol > 0, "solver.rtol", f"must be > 0, got {self.rtol}")
+        _within(self.rtol, "solver.rtol", "solver.rtol")
         _require(self.atol > 0, "solver.atol", f"must be > 0, got {self.atol}")
+        _within(self.atol, "solver.atol", "solver.atol")
         _require(self.divergence_factor > 1, "solver.divergence_factor",
                  f"must be > 1, got {self.divergence_factor}")
+        _within(self.divergence_factor, "solver.divergence_factor", "solver.divergence_factor")
         _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
+        _within(self.penalty, "solver.penalty", "solver.penalty")
         _require(0 <= self.step_viscosity <= 1, "solver.step_viscosity",
                  f"must lie in [0, 1], got {self.step_viscosity}")
         _require(0 <= self.dynamic_step_viscosity <= 1, "solver.dynamic_step_viscosity",
@@ -482,7 +545,7 @@ class OutputSpec:
     # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
     # key -> (allowed values, meaning).
     FIELD_DOC = {
-        "times": ("numbers >= 0, increasing", "output times, s; the end time is always "
+        "times": ("numbers in [0, time.t_end], increasing", "output times, s; the end time is always "
                   "written"),
         "every": (">= 0 (0: only at times)", "also write every this many steps"),
         "xdmf": ("true | false", "write fields.xdmf"),
@@ -600,23 +663,34 @@ for _kind in BOUNDARY_KINDS.values():  # every kind takes a role (Scene.roles)
 BoundarySpec = typing.Union[Rigid, Velocity, Traction, Slip, Symmetry, Friction]
 
 
+def _prescribed(value, variables: tuple, where: str, key: str) -> None:
+    """A prescribed value: a number or an expression; a constant one (a number, or text
+    such as "1e4 * 2") must be finite and within RANGES[key]."""
+    expression = constant_or_parse(value, variables, where)
+    if expression.is_constant:
+        number = float(expression.value())
+        _require(math.isfinite(number), where, f"{value!r} is not finite")
+        _within(number, key, where, unit={"velocity": "m/s", "traction": "Pa"}[key])
+
+
 def _validate_boundary(name: str, spec) -> None:
-    where = f"boundaries.{name}"
+    where = key_field("boundaries", name)
     _require(spec.role in ROLES + (NO_ROLE, ""), f"{where}.role",
              f"'{spec.role}' is not one of {', '.join(ROLES + (NO_ROLE,))}")
     if isinstance(spec, Friction):
         _require(spec.mu_w >= 0, f"{where}.mu_w", f"wall friction must be >= 0, got {spec.mu_w}")
+        _within(spec.mu_w, "friction.mu_w", f"{where}.mu_w", "wall friction")
     if isinstance(spec, Velocity):
         _require(len(spec.value) == 2, f"{where}.value", "needs two components [vx, vy]")
         for v in spec.value:
-            constant_or_parse(v, ("t", "x", "y"), f"{where}.value")
+            _prescribed(v, ("t", "x", "y"), f"{where}.value", "velocity")
     if isinstance(spec, (Slip, Friction)):
-        constant_or_parse(spec.normal_velocity, ("t",), f"{where}.normal_velocity")
+        _prescribed(spec.normal_velocity, ("t",), f"{where}.normal_velocity", "velocity")
     if isinstance(spec, Traction):
         _require(len(spec.vector) == 2, f"{where}.vector", "needs two components [tx, ty]")
-        constant_or_parse(spec.pressure, ("t", "x", "y"), f"{where}.pressure")
+        _prescribed(spec.pressure, ("t", "x", "y"), f"{where}.pressure", "traction")
         for v in spec.vector:
-            constant_or_parse(v, ("t", "x", "y"), f"{where}.vector")
+            _prescribed(v, ("t", "x", "y"), f"{where}.vector", "traction")
 
 
 @dataclass(frozen=True)
@@ -662,7 +736,7 @@ class Scene:
         if not (self.mesh.file or self.mesh.script or self.mesh.polygon):
             symmetry_lines = [n for n, s in self.boundaries.items() if isinstance(s, Symmetry)]
             if self.geometry.model == "full" and symmetry_lines:
-                raise SceneError(f"boundaries.{symmetry_lines[0]}",
+                raise SceneError(key_field("boundaries", symmetry_lines[0]),
                                  "the full bin-hopper model has no symmetry line")
             if self.geometry.sectioned and "symmetry" not in self.boundaries:
                 # The cut of a half model, the axis of an axisymmetric one: left unnamed it
@@ -677,6 +751,10 @@ class Scene:
         if self.geometry.axisymmetric and self.mesh.polygon:
             _require(min(x for x, _ in self.mesh.polygon) >= 0.0, "mesh.polygon",
                      "an axisymmetric section lies at x = r >= 0 (x is the radius)")
+        # A time after the end would never be written: refused, not dropped in silence.
+        late = [t for t in self.output.times if t > self.time.t_end * (1 + 1e-12)]
+        _require(not late, "output.times", f"{', '.join(f'{t:g}' for t in late)} s "
+                 f"after time.t_end = {self.time.t_end:g} s would never be written")
         # Without inertia v^n enters a step only as the solver's first iterate, so an
         # initial velocity would change no result: refused rather than silently ignored.
         _require(not (self.initial.velocity and self.loading.quasi_static), "initial.velocity",
@@ -789,6 +867,7 @@ SECTIONS = {"mesh": MeshSpec, "geometry": BinHopper, "material": MaterialSpec,
 
 
 # --- loading ------------------------------------------------------------------------------
+MAX_INTEGER = 2 ** 31 - 1
 def _coerce(value, hint, where: str):
     """Check `value` against a dataclass field's type hint; ints are accepted as floats."""
     origin = typing.get_origin(hint)
@@ -801,6 +880,8 @@ def _coerce(value, hint, where: str):
     if hint is int:
         if isinstance(value, bool) or not isinstance(value, int):
             raise SceneError(where, f"expected an integer, got {value!r}")
+        if abs(value) > MAX_INTEGER:  # PETSc and the step counters take 32-bit integers
+            raise SceneError(where, f"must lie in [-{MAX_INTEGER}, {MAX_INTEGER}], got {value}")
         return value
     if hint is bool:
         if not isinstance(value, bool):
@@ -836,9 +917,9 @@ def _build(cls, table, where: str):
     kwargs = {}
     for key, value in table.items():
         if key not in names:
-            raise SceneError(f"{where}.{key}",
+            raise SceneError(key_field(where, key),
                              f"unknown key (known: {', '.join(sorted(names))})")
-        kwargs[key] = _coerce(value, hints[key], f"{where}.{key}")
+        kwargs[key] = _coerce(value, hints[key], key_field(where, key))
     try:
         return cls(**kwargs)
     except SceneError:
@@ -851,7 +932,8 @@ def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
     known = set(SECTIONS) | {"name", "description", "boundaries"}
     for key in data:
         if key not in known:
-            raise SceneError(key, f"unknown key (known: {', '.join(sorted(known))})")
+            raise SceneError(key_field("", key),
+                             f"unknown key (known: {', '.join(sorted(known))})")
     kwargs = {}
     for key in ("name", "description"):
         if key in data:
@@ -864,29 +946,40 @@ def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
     if not isinstance(raw, dict):
         raise SceneError("boundaries", "expected a table of named boundaries")
     for name, table in raw.items():
-        where = f"boundaries.{name}"
+        where = key_field("boundaries", name)
         if not isinstance(table, dict) or "kind" not in table:
             raise SceneError(f"{where}.kind", "every boundary needs a kind "
                              f"({', '.join(BOUNDARY_KINDS)})")
         kind = table["kind"]
-        if kind not in BOUNDARY_KINDS:
+        if not isinstance(kind, str) or kind not in BOUNDARY_KINDS:  # a list is unhashable
             raise SceneError(f"{where}.kind",
-                             f"'{kind}' is not one of {', '.join(BOUNDARY_KINDS)}")
+                             f"{kind!r} is not one of {', '.join(BOUNDARY_KINDS)}")
         boundaries[name] = _build(BOUNDARY_KINDS[kind], table, where)
     kwargs["boundaries"] = boundaries
     return Scene(base_dir=str(base_dir), **kwargs)
 
 
+def _dotted(path) -> str:
+    field_name = ""
+    for part in path:
+        field_name = key_field(field_name, part)
+    return field_name
+
+
 def _parse_override(text: str) -> tuple[list[str], object]:
     if "=" not in text:
-        raise SceneError(text, "an override reads KEY=VALUE, e.g. material.E=5e7")
+        raise SceneError("--set", f"an override reads KEY=VALUE, e.g. material.E=5e7; got "
+                         f"{text!r}")
     key, raw = text.split("=", 1)
     key = key.strip()
     try:
-        value = tomllib.loads(f"v = {raw}")["v"]
+        parsed = tomllib.loads(f"v = {raw}")
     except tomllib.TOMLDecodeError:
-        value = raw.strip()  # a bare word is a string
-    return key.split("."), value
+        parsed = {"v": raw.strip()}  # a bare word is a string
+    if set(parsed) != {"v"}:  # "1\nw = 2": the rest would be dropped without a word
+        raise SceneError(_dotted(key.split(".")), f"the value {raw!r} is more than one "
+                         "TOML value")
+    return key.split("."), parsed["v"]
 
 
 def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
@@ -896,7 +989,7 @@ def apply_overrides(data: dict, overrides: typing.Iterable[str]) -> dict:
         for part in path[:-1]:
             table = table.setdefault(part, {})
             if not isinstance(table, dict):
-                raise SceneError(".".join(path), "is not inside a table")
+                raise SceneError(_dotted(path), "is not inside a table")
         table[path[-1]] = value
     return data
 
@@ -951,13 +1044,22 @@ def _toml_value(value) -> str:
     if isinstance(value, (int, float)):
         return repr(value)
     if isinstance(value, str):
-        escaped = value.replace("\\", "\\\\").replace('"', '\\"')
-        return f'"{escaped}"'
+        return _toml_string(value)
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_toml_value(v) for v in value) + "]"
     if value is None:
         raise TypeError("TOML has no null")
     raise TypeError(f"cannot write {value!r} as TOML")
+
+
+def _toml_string(text: str) -> str:
+    """A TOML basic string: JSON's escapes are TOML's (control characters as \\uXXXX), but
+    for DEL, which TOML also refuses raw."""
+    return json.dumps(text, ensure_ascii=False).replace("\x7f", "\\u007f")
+
+
+def _toml_key(key: str) -> str:
+    return key_field("", key).replace("\x7f", "\\u007f")
 
 
 def dump_toml(data: dict, prefix: str = "") -> str:
@@ -967,10 +1069,10 @@ def dump_toml(data: dict, prefix: str = "") -> str:
         if isinstance(value, dict):
             tables.append((key, value))
         elif value is not None:
-            lines.append(f"{key} = {_toml_value(value)}")
+            lines.append(f"{_toml_key(key)} = {_toml_value(value)}")
     out = "\n".join(lines)
     for key, table in tables:
-        name = f"{prefix}{key}"
+        name = f"{prefix}{_toml_key(key)}"
         body = dump_toml(table, prefix=f"{name}.") if table else ""  # e.g. no mesh.parameters
         has_scalars = any(not isinstance(v, dict) for v in table.values())
         header = f"[{name}]\n" if has_scalars or not table else ""
