@@ -5,7 +5,9 @@ import pytest
 
 from hopper_fenicsx import SceneError, load_scene
 from hopper_fenicsx.cli.main import main
-from hopper_fenicsx.scene.spec import Friction, dump_toml, scene_from_dict
+from hopper_fenicsx.scene.boundary_kinds import Friction
+from hopper_fenicsx.scene.spec import scene_from_dict
+from hopper_fenicsx.scene.toml_text import dump_toml
 
 BAD_OVERRIDES = [
     ("material.Ee=1", "material.Ee"),

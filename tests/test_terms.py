@@ -3,7 +3,7 @@ import pytest
 
 from hopper_fenicsx import load_scene
 from hopper_fenicsx.model.problem import Problem
-from hopper_fenicsx.scene.spec import Slip
+from hopper_fenicsx.scene.boundary_kinds import Slip
 
 pytestmark = pytest.mark.parallel
 

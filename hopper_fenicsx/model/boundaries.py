@@ -28,7 +28,7 @@ import ufl
 from petsc4py import PETSc
 
 from hopper_fenicsx.model import pruning
-from hopper_fenicsx.scene import spec as scene_mod
+from hopper_fenicsx.scene import boundary_kinds as scene_mod
 from hopper_fenicsx.scene.expressions import constant_or_parse
 from hopper_fenicsx.model.forms import FormContext
 

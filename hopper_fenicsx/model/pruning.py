@@ -15,12 +15,12 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from hopper_fenicsx.materials import interface as materials
-from hopper_fenicsx.scene import spec as scene_mod
+from hopper_fenicsx.scene import boundary_kinds as scene_mod
 from hopper_fenicsx.scene.expressions import constant_or_parse
 
 # An elastic material kept in (prune=False) runs as Mohr-Coulomb with this cohesion: a yield
 # surface no stress of a silo reaches (the return map then is the identity, exactly).
-UNREACHABLE_COHESION = 1e30
+UNREACHABLE_COHESION = 1e14  # the largest cohesion a scene takes (scene.checks.RANGES)
 
 
 @dataclass(frozen=True)

@@ -12,7 +12,7 @@ import dataclasses
 import sys
 import typing
 
-from hopper_fenicsx.scene import spec
+from hopper_fenicsx.scene import boundary_kinds, checks, spec, tables, toml_text
 from hopper_fenicsx.scene.geometry import BinHopper
 
 COMMAND = "/usr/bin/python3 -m hopper_fenicsx.scene.reference > docs/scenes.md"
@@ -26,7 +26,7 @@ TOP_LEVEL = ("name", "description")
 
 def documented_classes() -> list[type]:
     """Every dataclass whose fields the reference documents."""
-    return [spec.Scene] + [cls for _, cls in TABLES] + list(spec.BOUNDARY_KINDS.values())
+    return [spec.Scene] + [cls for _, cls in TABLES] + list(boundary_kinds.BOUNDARY_KINDS.values())
 
 
 def type_name(hint) -> str:
@@ -39,7 +39,7 @@ def type_name(hint) -> str:
         return "boolean"
     if hint is str:
         return "string"
-    if hint in (spec.MeshParameters, spec.LawParameters):
+    if hint in (tables.MeshParameters, tables.LawParameters):
         return "table"
     if hint is tuple or typing.get_origin(hint) is tuple:
         args = typing.get_args(hint)
@@ -79,7 +79,7 @@ def _value_text(value) -> str:
         return f"{mantissa}e{int(exponent)}"
     if isinstance(value, (list, tuple)):
         return "[" + ", ".join(_value_text(v) for v in value) + "]"
-    return spec._toml_value(value)
+    return toml_text._toml_value(value)
 
 
 def _cell(text: str) -> str:
@@ -87,8 +87,8 @@ def _cell(text: str) -> str:
 
 
 def _magnitude(table: str, key: str) -> str:
-    """The bounds spec.RANGES puts on a key's magnitude, as text ('' where none)."""
-    found = spec.RANGES.get(f"{table}.{key}")
+    """The bounds checks.RANGES puts on a key's magnitude, as text ('' where none)."""
+    found = checks.RANGES.get(f"{table}.{key}")
     return "" if found is None else f"; within [{found[0]:g}, {found[1]:g}]"
 
 
@@ -146,7 +146,7 @@ def render() -> str:
             "centred on x = 0, vertical bin walls, straight hopper walls between them) gets "
             "the design report too, its dimensions read off the role-tagged edges "
             "(examples/paper_silo_polygon.toml).", ""]
-    for kind, cls in spec.BOUNDARY_KINDS.items():
+    for kind, cls in boundary_kinds.BOUNDARY_KINDS.items():
         meaning = cls.FIELD_DOC["kind"][1]
         out += [f"### kind = \"{kind}\"", "", f"{meaning[0].upper()}{meaning[1:]}.", ""]
         keys = [f for f in dataclasses.fields(cls) if f.name != "kind"]
