@@ -1,24 +1,11 @@
 """Boundary kinds: each a small object that contributes its own terms, conditions and history.
 
-Wall treatment (`slip`, `symmetry`, `friction`): penalty on the accumulated normal
-displacement and an elastic-stick / Coulomb-slip return on the tangential traction.
-
-- Normal: the wall pressure is `p_n = k (g + dt v.n)`, with g the accumulated normal
-  displacement of the wall nodes (a nodal history of each wall, advanced by dt v.n at every
-  commit) and k = penalty * E / h. Because it acts on the displacement and not on the
-  velocity, a fill at rest keeps its wall pressure; the constraint error is `g = p_n / k`
-  (about 1e-7 m for the default fill), and `v.n` vanishes at rest. Only the normal part is
-  stored: a body that slides along a wall accumulates metres of tangential displacement,
-  and `k u.n` of that would lose the pressure to rounding (k |u| eps ~ 1e-6 N at k = 1e11).
-- Tangential: the committed friction traction `lambda` (a nodal history on the wall) is the
-  stick predictor; over the step the trial traction is `P lambda - k dt P v` (P the tangential
-  projector) and the returned traction is its Coulomb projection onto `|t_t| <= mu_w max(p_n, 0)`.
-  A stuck wall carries any tangential load below the limit without moving (no creep); a
-  sliding wall carries exactly `mu_w p_n`. This is the return map of an elastic-perfectly
-  plastic interface with stick stiffness k, the same structure as the bulk plasticity.
-The weak form uses the facet normal at the quadrature points; the history and the reported
-wall stations use the nodes (the P_k dofs on the wall) with the wall's own nodal normal, so
-the friction law holds exactly at every reported station.
+Walls (`slip`, `symmetry`, `friction`): a penalty k = penalty * E / h on the accumulated
+normal displacement (a nodal history, so a fill at rest keeps its pressure) and an
+elastic-stick / Coulomb-slip return of the tangential traction onto |t_t| <= mu_w p_n, the
+interface's own return map. The weak form integrates at the facet's quadrature points; the
+history and the reported stations live at the wall's nodes with their nodal normal. The
+wall treatment in full: docs/method.md, "The wall treatment".
 """
 from __future__ import annotations
 
