@@ -1,6 +1,6 @@
-"""docs/scenes.md is the scene reference generated from the scene dataclasses
-(hopper_fenicsx/scene/reference.py): it must equal the generator's output, and every field
-of every scene dataclass must state its allowed values and its meaning."""
+"""The generated docs: docs/scenes.md is the scene reference made from the scene dataclasses
+(hopper_fenicsx/scene/reference.py), docs/layout.md the module map made from the modules'
+docstrings (docs/make_layout.py): each must equal its generator's output."""
 import dataclasses
 from pathlib import Path
 
@@ -30,3 +30,15 @@ def test_every_key_of_a_scene_file_is_in_the_reference():
                     f.name not in reference.TOP_LEVEL:
                 continue  # kind heads its section; base_dir is not a key; tables are sections
             assert f"| `{f.name}` |" in text, f"{cls.__name__}.{f.name} is not in docs/scenes.md"
+
+
+def test_layout_md_is_the_module_map():
+    """docs/layout.md is made from the modules' docstrings: a module added, moved or
+    renamed without it fails here."""
+    import subprocess
+    import sys
+    root = Path(__file__).resolve().parents[1]
+    made = subprocess.run([sys.executable, str(root / "docs" / "make_layout.py")],
+                          capture_output=True, text=True, check=True).stdout
+    assert (root / "docs" / "layout.md").read_text() == made, (
+        "docs/layout.md is stale: /usr/bin/python3 docs/make_layout.py > docs/layout.md")
