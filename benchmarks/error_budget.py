@@ -57,7 +57,8 @@ PLAN = [("default", 0.05), ("default", 0.035), ("default", 0.025),
         ("penalty_x10", 0.05), ("penalty_x10", 0.025),
         ("penalty_div10", 0.05), ("penalty_div10", 0.025),
         ("gauss_facet", 0.05), ("gauss_facet", 0.025),
-        ("dt_half", 0.05), ("graded", 0.05), ("graded", 0.035), ("graded", 0.025),
+        ("dt_half", 0.05), ("dt_half", 0.025), ("graded", 0.05), ("graded", 0.035),
+        ("graded", 0.025),
         ("graded_fine", 0.05)]
 CORNERS = (0.05, 0.10, 0.15)
 
