@@ -1,5 +1,5 @@
 """time.error_estimate: a run states its own time-discretisation error of the wall
-pressures, from a companion at twice its step (hopper_fenicsx/time_error.py). The estimate
+pressures, from a companion at twice its step (hopper_fenicsx/outputs/time_error.py). The estimate
 must track the error measured against a run at an eighth of the step, within a factor 3,
 at every output time and for two steps; measured on 6d9c8c7's successor: ratios 0.62-1.54
 on mesh_size 0.1."""

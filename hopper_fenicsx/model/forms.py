@@ -1,6 +1,6 @@
 """The weak form as a dictionary of named terms, each present only if the scene needs it.
 
-Sign and storage conventions (shared with `material.py`):
+Sign and storage conventions (shared with `materials/`):
 - tension positive; a stress state is stored per quadrature point as the 4-vector
   [xx, yy, zz, xy] (plane strain: zz is a real component of the state);
 - the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v;

@@ -144,7 +144,7 @@ def _orders_section(fit, richardson_orders) -> list[str]:
 def _estimate_section(spec, done) -> list[str]:
     lines = ["", "## The time-error estimate", "",
              "What `time.error_estimate = true` states for a run (its window means against "
-             "a run at twice its step; `hopper_fenicsx/time_error.py`), here from the dt "
+             "a run at twice its step; `hopper_fenicsx/outputs/time_error.py`), here from the dt "
              "family's own runs, against the error measured (R) at each compared time.", "",
              "| dt | estimate: segment forces / profiles | measured (R) | estimate / measured |",
              "|---|---|---|---|"]
