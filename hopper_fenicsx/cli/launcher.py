@@ -6,7 +6,7 @@ exits with 1 whatever they do, and it refuses to forward SIGINT (ess_base_forwar
 rejects it). It does forward SIGUSR2 and passes on the ranks' own exit status. So this
 process puts mpirun in a session of its own (the terminal's Ctrl-C reaches only this
 process), turns SIGINT and SIGTERM into SIGUSR2 for the job, which the ranks read as the
-same request to stop after the step in progress (runner.StopOnSignals), and exits with
+same request to stop after the step in progress (cli.main.StopOnSignals), and exits with
 mpirun's status. A second Ctrl-C sends SIGTERM: mpirun's own abort.
 
 No MPI here: this process is not one of the ranks.
@@ -19,7 +19,7 @@ import signal
 import subprocess
 import sys
 
-# The signal the ranks read as the launcher's Ctrl-C (runner.StopOnSignals).
+# The signal the ranks read as the launcher's Ctrl-C (cli.main.StopOnSignals).
 FORWARDED = signal.SIGUSR2
 RANK_OPTIONS = ("-n", "--ranks")
 LAUNCHED = "HOPPER_FENICSX_RANKS"  # set for the ranks: the run was started by `run.py -n N`
