@@ -1,7 +1,8 @@
 #!/usr/bin/python3
 """Command line: run.py SCENE [-o DIR] [--set KEY=VALUE ...] [--petsc "..."], or
 run.py study NAME [...] (hopper_fenicsx.studies: work-precision, stability, flow-pattern);
-`run.py -n N ...` runs either on N MPI ranks (hopper_fenicsx.cli.launcher: mpirun, with a clean Ctrl-C)."""
+`run.py -n N ...` runs either on N MPI ranks (hopper_fenicsx.cli.launcher: mpirun, with a clean
+Ctrl-C)."""
 import os
 import sys
 

@@ -9,7 +9,8 @@ from hopper_fenicsx.scene.spec import Scene, load_scene, scene_from_dict
 
 
 def run_scene(*args, **kwargs):
-    from hopper_fenicsx.run.runner import run_scene as _run  # dolfinx is imported only when a run starts
+    # dolfinx is imported only when a run starts
+    from hopper_fenicsx.run.runner import run_scene as _run
     return _run(*args, **kwargs)
 
 

@@ -35,7 +35,8 @@ def describe(problem, preceding: str | None = None) -> str:
                      f"run.py {preceding} --explain shows it)")
     lines += ["", f"terms ({len(problem.terms)}):", *(f"  {name}" for name in problem.terms)]
     lines += ["", "fields held (owner.attribute: values per node or stress point):"]
-    lines += [f"  {name}: {_where(f, problem)}" for name, f in footprints.held_functions(problem).items()]
+    held = footprints.held_functions(problem)
+    lines += [f"  {name}: {_where(f, problem)}" for name, f in held.items()]
     history, _ = problem_state.state(problem)
     lines += ["", "history (what a step leaves to the next; checkpointed):",
               *(f"  {name}" for name in history)]
@@ -45,7 +46,8 @@ def describe(problem, preceding: str | None = None) -> str:
         lines.append(f"  {b.name}: kind {scene.boundaries[b.name].kind}, built as "
                      f"{type(b).__name__}; {state}")
     lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in run_folder.files(problem))]
-    lines += ["", "solver:", *(f"  {line}" for line in solver_options.describe(problem, problem.scene.solver))]
+    solver_lines = solver_options.describe(problem, problem.scene.solver)
+    lines += ["", "solver:", *(f"  {line}" for line in solver_lines)]
     footprint = footprints.footprint(problem)
     lines += ["", f"footprint: {footprint['terms']} terms, residual {footprint['residual_nodes']} "
               f"and Jacobian {footprint['jacobian_nodes']} UFL nodes, "

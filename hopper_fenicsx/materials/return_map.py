@@ -99,14 +99,16 @@ class MohrCoulomb:
         object.__setattr__(self, "nu", nu)
         phi, psi, c = (number(n) for n in ("phi", "psi", "c"))
         if not 0.0 <= phi < 90.0:
-            raise SceneError("material.phi", f"friction angle must be in [0, 90) degrees, got {phi}")
+            raise SceneError("material.phi",
+                             f"friction angle must be in [0, 90) degrees, got {phi}")
         if 0.0 < phi < MIN_FRICTION_ANGLE:  # sin(radians()) of a subnormal angle is 0
             raise SceneError("material.phi", f"friction angle must be 0 or >= "
                              f"{MIN_FRICTION_ANGLE:g} degrees (the apex c cot(phi) stays "
                              f"finite), got {phi}")
         if not 0.0 <= psi <= phi:
             raise SceneError(
-                "material.psi", f"dilatancy angle must be in [0, phi] = [0, {phi}] degrees, got {psi}"
+                "material.psi",
+                f"dilatancy angle must be in [0, phi] = [0, {phi}] degrees, got {psi}"
             )
         if not c >= 0:
             raise SceneError("material.c", f"cohesion must be >= 0 Pa, got {c}")

@@ -294,7 +294,8 @@ def write_default_meshes(out="meshes", verbose: bool = False) -> list[Path]:
     """Write every mesh of DEFAULT_MESHES into `out` (plus a README.md)."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
-    paths = [write_msh(geom, out / f"{name}.msh", verbose=verbose) for name, geom in DEFAULT_MESHES.items()]
+    paths = [write_msh(geom, out / f"{name}.msh", verbose=verbose)
+             for name, geom in DEFAULT_MESHES.items()]
     (out / "README.md").write_text(README_TEXT, encoding="utf-8")
     return paths
 

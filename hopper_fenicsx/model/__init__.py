@@ -1,1 +1,2 @@
-"""The weak form: the problem's spaces and fields, named terms, boundary kinds, stress transport, pruning."""
+"""The weak form: the problem's spaces and fields, named terms, boundary kinds, stress
+transport, pruning."""

@@ -108,9 +108,9 @@ def simulate(problem, on_output=None, log=print, progress=None, resume: dict | N
     `output.checkpoint_every` steps, after output steps and at the end, and
     `stop_requested()` (collective: a signal number, or 0) which, if set, checkpoints and
     raises Interrupted. `warn(line)` (default: `log`) reports what a user must see even
-    when the log is silenced: `solver.petsc` options no PETSc object read. A step that fails (no convergence, a non-finite value, a failed
-    linear solve) is retried from the same committed state with half the step; SolverError
-    once dt is at its floor.
+    when the log is silenced: `solver.petsc` options no PETSc object read. A step that fails
+    (no convergence, a non-finite value, a failed linear solve) is retried from the same
+    committed state with half the step; SolverError once dt is at its floor.
     """
     scene = problem.scene
     stepper = TimeStepper(scene.time, scene.output.times)

@@ -1,1 +1,2 @@
-"""The run folder: XDMF, CSVs, figures, the design report, checkpoint, progress and the run's stated errors."""
+"""The run folder: XDMF, CSVs, figures, the design report, checkpoint, progress and the run's
+stated errors."""

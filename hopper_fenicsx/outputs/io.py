@@ -25,7 +25,8 @@ WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip
 REACTION_COLUMNS = ["time", "boundary", "Fx", "Fy", "F_normal", "F_tangential"]
 # One row per attempted step: a retried step appears with converged = 0 and its reason.
 HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
-                   "residual_evaluations", "jacobian_assemblies", "factorisations", "linear_iterations", "seconds",
+                   "residual_evaluations", "jacobian_assemblies", "factorisations",
+                   "linear_iterations", "seconds",
                    "assembly_seconds", "solve_seconds", "return_map_seconds",
                    "last_contraction", "continuation", "newton_redo", "cfl", "discharge_rate",
                    "inflow_rate", "kinetic_energy"]

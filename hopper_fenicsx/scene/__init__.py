@@ -1,1 +1,2 @@
-"""The scene language: a TOML file into frozen dataclasses, its expressions and the geometry's parameters."""
+"""The scene language: a TOML file into frozen dataclasses, its expressions and the geometry's
+parameters."""

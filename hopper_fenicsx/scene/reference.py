@@ -150,7 +150,8 @@ def render() -> str:
         meaning = cls.FIELD_DOC["kind"][1]
         out += [f"### kind = \"{kind}\"", "", f"{meaning[0].upper()}{meaning[1:]}.", ""]
         keys = [f for f in dataclasses.fields(cls) if f.name != "kind"]
-        out += table_rows(cls, skip=("kind",), table=kind) + [""] if keys else ["No other keys.", ""]
+        out += (table_rows(cls, skip=("kind",), table=kind) + [""] if keys
+                else ["No other keys.", ""])
     return "\n".join(out).rstrip() + "\n"
 
 

@@ -56,7 +56,8 @@ def _check_polygon(vertices, edges, size) -> None:
     _require(span >= LENGTH_RANGE[0], "mesh.polygon", f"the body spans {span:.3g} m, less "
              f"than {LENGTH_RANGE[0]:g} m")
     lengths = np.linalg.norm(np.roll(points, -1, axis=0) - points, axis=1)
-    _require(bool(np.all(lengths > 1e-9 * span)), "mesh.polygon", "two consecutive vertices coincide")
+    _require(bool(np.all(lengths > 1e-9 * span)), "mesh.polygon",
+             "two consecutive vertices coincide")
     x, y = points[:, 0], points[:, 1]
     area = 0.5 * float(np.sum(x * np.roll(y, -1) - np.roll(x, -1) * y))
     _require(abs(area) > 1e-9 * span ** 2, "mesh.polygon", "the polygon encloses no area")
@@ -495,7 +496,8 @@ class OutputSpec:
     # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
     # key -> (allowed values, meaning).
     FIELD_DOC = {
-        "times": ("numbers in [0, time.t_end], increasing", "output times, s; the end time is always "
+        "times": ("numbers in [0, time.t_end], increasing",
+                  "output times, s; the end time is always "
                   "written"),
         "every": (">= 0 (0: only at times)", "also write every this many steps"),
         "xdmf": ("true | false", "write fields.xdmf"),

@@ -1,1 +1,2 @@
-"""Silo engineering: closed forms, wall measures, the flow pattern and the EN 1991-4 design check."""
+"""Silo engineering: closed forms, wall measures, the flow pattern and the EN 1991-4 design
+check."""

@@ -100,7 +100,8 @@ class DesignCheck:
 
     # --- computed -------------------------------------------------------------------------
     def profile(self, wall: str, discharge: bool = False) -> tuple[np.ndarray, np.ndarray]:
-        """(y, p_n) of the wall with role `wall` (BIN_WALL, HOPPER_WALL): the filling state, or the discharge envelope (NaN without one).
+        """(y, p_n) of the wall with role `wall` (BIN_WALL, HOPPER_WALL): the filling state,
+        or the discharge envelope (NaN without one).
         Kept once made: the zones, the switch, the overpressure and the figure all read
         the same profiles, and an envelope walks every output time's rows."""
         key = (wall, discharge)

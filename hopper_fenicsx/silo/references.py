@@ -91,7 +91,8 @@ def hopper_reference_pressures(y, *, bin_width: float, outlet_width: float, half
 
     Plane bin-hopper (S = 1; S = 2 for a cone): the bin of width B holds `fill_height` of
     material above the transition; p_vft is Janssen's vertical stress there
-    (R = `hydraulic_radius`, B/2 by default; mu_w = mu_w_bin, lateral pressure ratio K).  The hopper pressure
+    (R = `hydraulic_radius`, B/2 by default; mu_w = mu_w_bin, lateral pressure ratio K).
+    The hopper pressure
     `hopper_wall_pressure` is evaluated at x = y + (h_h - H) above the virtual apex, with
     h_h = `hopper_apex_height` and H = (B - b) / (2 tan beta) the hopper's height.
 

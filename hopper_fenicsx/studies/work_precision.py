@@ -378,7 +378,8 @@ def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[di
         study_figures.plot_work_precision(directory / "work_precision.png", rows)
         study_figures.plot_convergence(directory / "convergence.png", rows, fits(rows))
         orders = {family: found[0] for family, found in richardson.items()}
-        (directory / "report.md").write_text(report(spec, base, base_key(spec, base), rows, outcomes, elapsed,
+        key = base_key(spec, base)
+        (directory / "report.md").write_text(report(spec, base, key, rows, outcomes, elapsed,
                                                     comm.size, orders))
         io.write_json(directory / "known_errors.json", known_errors.build(
             base, rows, study_window(spec), _best))
