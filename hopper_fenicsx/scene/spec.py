@@ -110,7 +110,8 @@ class Scene:
         # A time after the end would never be written: refused, not dropped in silence.
         late = [t for t in self.output.times if t > self.time.t_end * (1 + 1e-12)]
         _require(not late, "output.times", f"{', '.join(f'{t:g}' for t in late)} s "
-                 f"after time.t_end = {self.time.t_end:g} s would never be written")
+                 f"after time.t_end = {self.time.t_end:g} s would never be written; give "
+                 "output.times within it (e.g. --set 'output.times=[...]' beside t_end)")
         # Without inertia v^n enters a step only as the solver's first iterate, so an
         # initial velocity would change no result: refused rather than silently ignored.
         _require(not (self.initial.velocity and self.loading.quasi_static), "initial.velocity",
