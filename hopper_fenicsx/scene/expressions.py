@@ -3,21 +3,8 @@
 Scene files are data that people send each other, so nothing in them is ever executed as
 Python: the text is parsed with `ast.parse(mode="eval")` only to get a syntax tree, the tree
 is checked against a strict whitelist and copied into this module's own node classes, and
-those are interpreted by hand (with NumPy or UFL). No eval/exec/compile-to-code is used.
-
-Accepted:
-  * finite real number literals (int or float; all evaluated as float);
-  * the scene's variables (e.g. t, x, y) and the constants pi and e;
-  * unary + and -, binary + - * / ** (Python precedence; `-x**2` is `-(x**2)`), parentheses;
-  * calls by plain name with positional arguments: sin cos tan exp log sqrt abs tanh (1 arg),
-    min max (2 args), where(cond, a, b) (3 args);
-  * comparisons < <= > >= between two operands, ONLY as the first argument of `where`:
-    elsewhere they would give booleans in NumPy and a UFL Condition that cannot take part
-    in arithmetic, so the two back-ends would disagree.
-Refused (SceneError with a one-line message): everything else, e.g. attributes, indexing,
-strings, booleans, complex numbers, keyword arguments, unknown names or functions, == and !=
-(float equality is fragile), chained comparisons, // and %, text over 500 characters,
-brackets nested deeper than 50 and trees deeper than 100 (a sum of n terms is n deep).
+those are interpreted by hand (with NumPy or UFL); no eval, exec or compile. What the
+language accepts and refuses, and why: docs/scene-language.md, "What an expression may hold".
 """
 from __future__ import annotations
 
