@@ -44,6 +44,7 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hopper_fenicsx import load_scene, run_scene  # noqa: E402
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL  # noqa: E402
 from hopper_fenicsx.outputs.io import read_csv  # noqa: E402
 from hopper_fenicsx.silo.wall_measures import compare_profiles, on_grid, segment_forces  # noqa: E402
 from hopper_fenicsx.studies.work_precision import (StudySpec, discharged_mass,  # noqa: E402
@@ -271,11 +272,11 @@ def read_fields(directory: Path, time_value: float) -> dict:
 
 def regions(points: np.ndarray) -> dict:
     """Masks of the default silo's regions: within 0.1 m of the transition corners
-    (x = +-0.5, y = 0.693) or of the outlet's edges (x = +-0.1, y = 0), the rest of the
-    hopper (y < 0.693), the bin."""
+    (x = +-B/2 at the transition) or of the outlet's edges (x = +-b/2, y = 0), the rest of
+    the hopper (below the transition), the bin; the dimensions are the scene's."""
     geometry = load_scene("discharge").silo_geometry()
     y_t = geometry.transition_y
-    half_b, half_w = 0.5 * 1.0, 0.5 * 0.2
+    half_b, half_w = 0.5 * geometry.bin_width, 0.5 * geometry.outlet_width
     d_t = np.minimum(np.hypot(points[:, 0] - half_b, points[:, 1] - y_t),
                      np.hypot(points[:, 0] + half_b, points[:, 1] - y_t))
     d_o = np.minimum(np.hypot(points[:, 0] - half_w, points[:, 1]),
@@ -335,13 +336,14 @@ def plot_profiles(cache: Path, path: Path, runs) -> None:
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.2))
     t = SPEC.times[-1]
+    scene = load_scene("discharge")  # the walls by role
     for name, h in runs:
         run = load(cache, name, h)
         if run is None:
             continue
         walls = run["profiles"][t]
-        bin_s, bin_p, _ = walls["bin_wall"]
-        hop_s, hop_p, _ = walls["hopper_wall"]
+        bin_s, bin_p, _ = walls[scene.boundary_with_role(BIN_WALL)]
+        hop_s, hop_p, _ = walls[scene.boundary_with_role(HOPPER_WALL)]
         # One arc length from the top of the bin wall down the hopper wall to the outlet.
         s = np.concatenate([bin_s, bin_s[-1] + hop_s])
         p = np.concatenate([bin_p, hop_p]) / 1e3
