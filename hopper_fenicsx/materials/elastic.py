@@ -17,18 +17,20 @@ def lame_parameters(E: float, nu: float) -> tuple[float, float]:
     return E * nu / ((1 + nu) * (1 - 2 * nu)), E / (2 * (1 + nu))
 
 
+def material_number(name: str, value) -> float:
+    """`material.<name>` as a finite float, or the SceneError naming it."""
+    try:
+        value = float(value)
+    except (TypeError, ValueError):
+        raise SceneError(f"material.{name}", f"must be a number, got {value!r}") from None
+    if not math.isfinite(value):
+        raise SceneError(f"material.{name}", f"must be finite, got {value!r}")
+    return value
+
+
 def check_elastic(E, nu) -> tuple[float, float]:
     """E and nu as floats, or the SceneError naming the one out of range."""
-    values = []
-    for name, value in (("E", E), ("nu", nu)):
-        try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise SceneError(f"material.{name}", f"must be a number, got {value!r}") from None
-        if not math.isfinite(value):
-            raise SceneError(f"material.{name}", f"must be finite, got {value!r}")
-        values.append(value)
-    E, nu = values
+    E, nu = material_number("E", E), material_number("nu", nu)
     if not E > 0:
         raise SceneError("material.E", f"Young's modulus must be > 0 Pa, got {E}")
     if not -1.0 < nu < 0.5:

@@ -25,6 +25,7 @@ from hopper_fenicsx.materials.elastic import (
     elastic_compliance,
     elastic_stiffness,
     lame_parameters,
+    material_number,
 )
 from hopper_fenicsx.materials.kinematics import as_states as _as_states
 
@@ -84,13 +85,7 @@ class MohrCoulomb:
 
     def __post_init__(self):
         def number(name):
-            value = getattr(self, name)
-            try:
-                value = float(value)
-            except (TypeError, ValueError):
-                raise SceneError(f"material.{name}", f"must be a number, got {value!r}") from None
-            if not math.isfinite(value):
-                raise SceneError(f"material.{name}", f"must be finite, got {value!r}")
+            value = material_number(name, getattr(self, name))
             object.__setattr__(self, name, value)
             return value
 
