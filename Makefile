@@ -12,6 +12,8 @@ export OMPI_ALLOW_RUN_AS_ROOT_CONFIRM := 1
 export OMPI_MCA_rmaps_base_oversubscribe := 1
 export MPLBACKEND := Agg
 DEBIAN13_ENV := ../shared/tools/debian13-env
+# The chroot installs its own FEniCSx list; the suite's extra (the scene fuzzer) is named here.
+export DEBIAN13_EXTRA_PACKAGES := python3-hypothesis
 
 .PHONY: deps demo test test-serial test-parallel test-debian13 meshes benchmark
 
