@@ -62,7 +62,7 @@ class StressHistory:
                 function.x.array[:] = theirs.x.array
 
     def begin_step(self):
-        history = self.values(self.ctx.stress_n)
+        history = self.values(self.ctx.stress_base)  # s^n (BDF2: its two-level base)
         if self.convection is None:
             self.values(self.start)[:] = history
             return

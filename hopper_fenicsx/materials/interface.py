@@ -29,7 +29,8 @@ class FormContext(Protocol):
     v: object  # the unknown velocity
     v_n: object  # the committed velocity
     stress_n: object  # the committed stress history
-    dt: object  # the step (a Constant)
+    stress_base: object  # what a step starts from: stress_n, or BDF2's two-level base
+    dt: object  # the step length the increments use (a Constant; BDF2: its dt_eff)
     points: object  # the reference quadrature points of the history
     w: object  # the test function
     dx: object  # the cell measure (r-weighted in an axisymmetric scene)

@@ -18,6 +18,7 @@ from hopper_fenicsx.model import pruning
 from hopper_fenicsx.scene import boundary_kinds as scene_mod
 from hopper_fenicsx.scene.expressions import constant_or_parse
 from hopper_fenicsx.model.forms import FormContext
+from hopper_fenicsx.model.time_scheme import Levels
 
 
 def _facets(ctx: FormContext, name: str) -> np.ndarray:
@@ -53,6 +54,10 @@ class Boundary:
     def state(self) -> dict:
         """The history this boundary carries between steps (arrays, by name)."""
         return {}
+
+    def levels(self) -> list:
+        """Its histories' time levels (model.time_scheme.Levels), for the scheme."""
+        return []
 
     def load_state(self, state: dict) -> None:
         """Start from `state` (another run's boundary of the same kind on the same mesh)."""
@@ -160,6 +165,7 @@ class SlipWall(Boundary):
         # g n at the wall nodes (zero elsewhere): the accumulated normal displacement g
         # times the wall's nodal normal, so that g n . n_facet = g on the wall's facets.
         self.normal_gap = dolfinx.fem.Function(ctx.V, name=f"{name}_normal_gap")
+        self.gap_levels = Levels(self.normal_gap, ctx.two_levels, f"{name}/normal_gap")
         # The wall's prescribed speed along its outward normal (0 for a symmetry line),
         # parsed once: the residual's UFL and every commit read it.
         self.wall_speed = constant_or_parse(getattr(spec, "normal_velocity", 0.0), ("t",),
@@ -195,7 +201,7 @@ class SlipWall(Boundary):
         speed = self.wall_speed
         if not (speed.is_constant and speed.value() == 0.0):
             penetration_rate = penetration_rate - speed.ufl(t=ctx.time)
-        return self.stiffness * (ufl.dot(self.normal_gap, ctx.normal)
+        return self.stiffness * (ufl.dot(self.gap_levels.base, ctx.normal)
                                  + ctx.dt * penetration_rate)
 
     def traction(self):
@@ -226,14 +232,14 @@ class SlipWall(Boundary):
                 "v_n": np.einsum("ij,ij->i", v, n), "v_t": np.einsum("ij,ij->i", v, tangent)}
 
     def _advance_gap(self):
-        """g += dt v.n at the owned wall nodes (then shared with the ghosts)."""
+        """g = g_base + dt v.n at the owned wall nodes (then shared with the ghosts)."""
         n = self._nodal(self.nodal_normal)
         v = self._nodal(self.ctx.v)
         dt = float(self.ctx.dt.value)
         speed = float(self.wall_speed.numpy(t=float(self.ctx.time.value)))
         values = self.normal_gap.x.array.reshape(-1, 2)
-        gap = np.einsum("ij,ij->i", values[self.nodes], n) \
-            + dt * (np.einsum("ij,ij->i", v, n) - speed)
+        base = self._nodal(self.gap_levels.base)
+        gap = np.einsum("ij,ij->i", base, n) + dt * (np.einsum("ij,ij->i", v, n) - speed)
         values[self.nodes] = gap[:, None] * n
         self.normal_gap.x.scatter_forward()
 
@@ -242,6 +248,9 @@ class SlipWall(Boundary):
 
     def state(self):
         return {"normal_gap": self.normal_gap.x.array.copy()}
+
+    def levels(self):
+        return [self.gap_levels]
 
     def load_state(self, state):
         if "normal_gap" in state:
@@ -262,6 +271,8 @@ class FrictionWall(SlipWall):
         # (prune=False) has its coefficient as a Constant, which UFL cannot fold away.
         self._mu_w_form = spec.mu_w if spec.mu_w > 0 else ctx.constant(0.0)
         self.friction_history = dolfinx.fem.Function(ctx.V)  # committed t_t at the wall nodes
+        self.friction_levels = Levels(self.friction_history, ctx.two_levels,
+                                      f"{name}/friction_history")
         self.tie_direction = dolfinx.fem.Function(ctx.V)  # the slip branch taken at ties
         self._ties = None
         self._slipping = np.zeros(len(self.nodes), bool)
@@ -270,7 +281,7 @@ class FrictionWall(SlipWall):
         """The returned tangential traction at the quadrature points (UFL)."""
         ctx = self.ctx
         n = ctx.normal
-        history = self.friction_history
+        history = self.friction_levels.base
 
         def tangential(a):
             return a - ufl.dot(a, n) * n
@@ -337,19 +348,20 @@ class FrictionWall(SlipWall):
 
     def _nodal_trial(self):
         """(trial traction, limit mu_w max(p_n, 0)) at the owned wall nodes, for the current
-        v and the committed history."""
+        v and the step's base history (the committed one in backward Euler)."""
         ctx = self.ctx
         n = self._nodal(self.nodal_normal)
         stiffness = float(self.stiffness.value)
         dt = float(ctx.dt.value)
-        gap, v = self._nodal(self.normal_gap), self._nodal(ctx.v)
+        gap, v = self._nodal(self.gap_levels.base), self._nodal(ctx.v)
         speed = float(self.wall_speed.numpy(t=float(ctx.time.value)))
         p_n = stiffness * (np.einsum("ij,ij->i", gap + dt * v, n) - dt * speed)
 
         def tangential(a):
             return a - np.einsum("ij,ij->i", a, n)[:, None] * n
 
-        trial = tangential(self._nodal(self.friction_history)) - stiffness * dt * tangential(v)
+        trial = tangential(self._nodal(self.friction_levels.base)) \
+            - stiffness * dt * tangential(v)
         return trial, self.mu_w * np.maximum(p_n, 0.0)
 
     def _nodal_return(self):
@@ -373,6 +385,9 @@ class FrictionWall(SlipWall):
     def state(self):
         return {**super().state(), "friction_history": self.friction_history.x.array.copy(),
                 "slipping": self._slipping.copy()}
+
+    def levels(self):
+        return [*super().levels(), self.friction_levels]
 
     def load_state(self, state):
         super().load_state(state)

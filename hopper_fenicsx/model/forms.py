@@ -3,7 +3,8 @@
 Sign and storage conventions (shared with `materials/`):
 - tension positive; a stress state is stored per quadrature point as the 4-vector
   [xx, yy, zz, xy] (plane strain: zz is a real component of the state);
-- the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v;
+- the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v
+  (dt: the scheme's step length dt_eff, and "v^n", "s^n": its base, model.time_scheme);
 - an axisymmetric scene (geometry.model = "axisymmetric") reads x as the radius r and y as
   the height z of a meridian section: the third component is then the hoop one (strain
   rate v_r / r), and every integral carries the weight r (FormContext's measures): an
@@ -96,6 +97,19 @@ class FormContext:
     # which the step viscosity refers; None: v^n.
     v_predicted: object = None
     axisymmetric: bool = False  # x is the radius of a meridian section (see the module)
+    # What a step starts from (model.time_scheme): v^n and s^n in backward Euler (these
+    # same Functions), BDF2's combination of the last two levels otherwise.
+    v_base: object = None
+    stress_base: object = None
+
+    def __post_init__(self):
+        self.v_base = self.v_n if self.v_base is None else self.v_base
+        self.stress_base = self.stress_n if self.stress_base is None else self.stress_base
+
+    @property
+    def two_levels(self) -> bool:
+        """Whether the scheme keeps x^(n-1) besides x^n (BDF2: model.time_scheme)."""
+        return self.v_base is not self.v_n
 
     @property
     def w(self):
@@ -255,11 +269,11 @@ def bulk_terms(ctx: FormContext, material, scene, plan) -> dict:
         # a steady flow and as dt falls to mu / (1e-2 E).
         floor = materials.rate_law_for(scene.material).floor_viscosity
         top_up = ufl.max_value(scene.solver.dynamic_step_viscosity * ctx.E * ctx.dt - floor, 0.0)
-        dashpot = top_up * ctx.gradient_product(ctx.v - ctx.v_n, w)
+        dashpot = top_up * ctx.gradient_product(ctx.v - ctx.v_base, w)
         terms["step_viscosity"] = _unless_needed(ctx, plan, "step_viscosity", dashpot * ctx.dx)
     if plan.keeps("inertia"):
         terms["inertia"] = _unless_needed(ctx, plan, "inertia", rho * ctx.inverse_dt * ufl.dot(
-            ctx.v - ctx.v_n, w) * ctx.dx)
+            ctx.v - ctx.v_base, w) * ctx.dx)
         terms["momentum_convection"] = _unless_needed(ctx, plan, "inertia", rho * ufl.dot(
             ufl.grad(ctx.v) * ctx.v, w) * ctx.dx)
     if plan.keeps("gravity"):

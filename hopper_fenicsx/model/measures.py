@@ -84,7 +84,8 @@ class Measures:
 
     def momentum_rate_vertical(self) -> float:
         """The fill's rate of vertical momentum in the last committed step (N/m, up
-        positive): the integral of rho ((v^n - v^(n-1)) / dt + grad(v^n) v^n) . e_y, the
+        positive): the integral of rho ((v^n - v_base) / dt + grad(v^n) v^n) . e_y (v_base, dt: the
+        scheme's, model.time_scheme; v^(n-1) and the step in backward Euler), the
         inertia and convection terms of the residual tested with the constant e_y. The
         discrete momentum balance of the step is then reactions = weight + this (zero in a
         quasi-static scene, and before any step)."""
@@ -100,7 +101,7 @@ class Measures:
             e_y = dolfinx.fem.Constant(p.mesh, PETSc.ScalarType((0.0, 1.0)))
             terms = p.terms["inertia"] + p.terms["momentum_convection"]
             self._momentum_form = dolfinx.fem.form(ufl.replace(terms, {
-                ctx.w: e_y, ctx.v: p.v_n, ctx.v_n: p._v_before,
+                ctx.w: e_y, ctx.v: p.v_n, ctx.v_base: p._v_before,
                 ctx.inverse_dt: 1.0 / p._momentum_dt}))
         return self._total(self._momentum_form)
 

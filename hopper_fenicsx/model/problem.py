@@ -25,6 +25,7 @@ from hopper_fenicsx.model import forms
 from hopper_fenicsx.model import pruning
 from hopper_fenicsx.model.boundaries import make_boundary
 from hopper_fenicsx.model.measures import Measures
+from hopper_fenicsx.model.time_scheme import Levels, step_weights
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.scene.geometry import OUTLET, TOP
 
@@ -54,8 +55,8 @@ class Problem:
         Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
-        # v^(n-1) and the last step's dt, kept by commit for measures.momentum_rate_vertical
-        # (a scene with inertia only).
+        # The last step's base velocity and dt_eff (backward Euler: v^(n-1) and dt), kept by
+        # commit for measures.momentum_rate_vertical (a scene with inertia only).
         self._v_before = dolfinx.fem.Function(V) if self.plan.needed("inertia") else None
         self._momentum_dt = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
         # The step's predictor (set_time), to which the quasi-static step viscosity refers.
@@ -63,6 +64,13 @@ class Problem:
         if scene.loading.quasi_static and self.plan.keeps("step_viscosity"):
             self.v_predicted = dolfinx.fem.Function(V)
         self.stress_n = dolfinx.fem.Function(Q, name="stress_history")
+        # The time scheme's levels of the velocity and the stress (the walls keep their
+        # own): a step reads their bases; dt_previous = 0 until a step is committed.
+        two_levels = scene.time.scheme != "backward_euler"
+        self._velocity_levels = Levels(self.v_n, two_levels, "v_n")
+        self._stress_levels = Levels(self.stress_n, two_levels, "stress_n")
+        self.dt_previous = 0.0
+        self._step_dt = scene.time.dt  # the true length of the step being made
         # The solver's continuation retry (step.StepSolver.solve_with_continuation).
         self.continuation_viscosity = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
         self.ctx = forms.FormContext(
@@ -74,7 +82,8 @@ class Problem:
             time=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0)),
             gravity=dolfinx.fem.Constant(self.mesh, np.zeros(2, dtype=PETSc.ScalarType)),
             E=scene.material.E, v_predicted=self.v_predicted,
-            axisymmetric=scene.geometry.axisymmetric)
+            axisymmetric=scene.geometry.axisymmetric,
+            v_base=self._velocity_levels.base, stress_base=self._stress_levels.base)
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
@@ -90,6 +99,8 @@ class Problem:
         self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty, self.plan)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
+        self.levels = [self._velocity_levels, self._stress_levels,
+                       *(level for b in self.boundaries for level in b.levels())]
 
         self.terms = forms.bulk_terms(self.ctx, self.material, scene, self.plan)
         for boundary in self.boundaries:
@@ -126,10 +137,15 @@ class Problem:
 
     # --- time ----------------------------------------------------------------------------
     def set_time(self, t: float, dt: float) -> None:
-        """Loads and prescribed data of the step that ends at t."""
+        """Loads and prescribed data of the step that ends at t, and the scheme's base
+        and step length (model.time_scheme) for a step of length dt."""
+        weights = step_weights(self.scene.time.scheme, dt, self.dt_previous)
+        self._step_dt = dt
         self.ctx.time.value = t
-        self.ctx.dt.value = dt
-        self.ctx.inverse_dt.value = 1.0 / dt
+        self.ctx.dt.value = weights.dt_eff
+        self.ctx.inverse_dt.value = 1.0 / weights.dt_eff
+        for level in self.levels:
+            level.begin(weights)
         loading = self.scene.loading
         self.ctx.gravity.value[:] = (0.0, -loading.gravity_at(t))
         # Quasi-static: the velocity is the response to the load's rate, so the step's
@@ -192,15 +208,18 @@ class Problem:
 
     def commit(self) -> None:
         """The converged step becomes history."""
+        for level in self.levels:
+            level.keep()
         start = time.perf_counter()
         self.material.commit()
         self.return_map_seconds += time.perf_counter() - start
         for boundary in self.boundaries:
             boundary.commit()
         if self._v_before is not None:  # the step's acceleration, for the momentum rate
-            self._v_before.x.array[:] = self.v_n.x.array
+            self._v_before.x.array[:] = self._velocity_levels.base.x.array
             self._momentum_dt.value = float(self.ctx.dt.value)
         self.v_n.x.array[:] = self.v.x.array
+        self.dt_previous = self._step_dt
         self.load_rate = self._pending_load_rate
         self.cfl_per_second = self.measure_cfl_per_second()
 
@@ -214,6 +233,8 @@ class Problem:
         # After a commit v is v^n already; after a failed step it holds the last iterate,
         # which the viscous and convection terms (and the written velocity) must not see.
         self.v.x.array[:] = self.v_n.x.array
+        for level in self.levels:
+            level.show_committed()
         self.material.show_committed()
         try:
             yield self

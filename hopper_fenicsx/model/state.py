@@ -29,6 +29,7 @@ def load_state(problem, other) -> None:
     problem.v.x.array[:] = 0.0
     problem.v_n.x.array[:] = 0.0
     problem.cfl_per_second = 0.0
+    problem.dt_previous = 0.0  # a scene starts with one level (model.time_scheme)
     problem.material.load_state(other.material)
     theirs = {b.name: b for b in other.boundaries}
     for boundary in problem.boundaries:
@@ -68,8 +69,12 @@ def state(problem) -> tuple[dict, dict]:
             else:  # per owned wall node (e.g. which nodes slip)
                 out[f"boundary/{boundary.name}/{name}"] = (
                     values.reshape(-1, 1), nodes[boundary.nodes], len(boundary.nodes))
+    for level in problem.levels:  # a two-level scheme's x^(n-1) (model.time_scheme)
+        if level.previous is not None:
+            on = on_points if level.committed.function_space is Q else on_nodes
+            out[f"previous/{level.name}"] = on(level.previous.x.array)
     scalars = {"load_rate": problem.load_rate, "cfl_per_second": problem.cfl_per_second,
-               "pruned": int(problem.plan.prune)}
+               "pruned": int(problem.plan.prune), "dt_previous": problem.dt_previous}
     return out, scalars
 
 
@@ -108,8 +113,12 @@ def restore(problem, arrays: dict, scalars: dict) -> None:
                 else values.reshape(-1)
         if values_of:
             boundary.load_state(values_of)
+    for level in problem.levels:
+        if level.previous is not None:
+            level.previous.x.array[:] = flat(f"previous/{level.name}")
     problem.load_rate = float(scalars["load_rate"])
     problem.cfl_per_second = float(scalars["cfl_per_second"])
+    problem.dt_previous = float(scalars.get("dt_previous", 0.0))
 
 
 def apply_initial_velocity(problem) -> None:

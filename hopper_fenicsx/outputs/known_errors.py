@@ -29,7 +29,8 @@ IGNORED = {"name": None, "description": None, "output": None,
 MEASURES = ("segment_normal", "profile")
 # Keys the scene language gained after the stored studies ran, left out of the fingerprint
 # at the value that is the scene those studies ran (section, key) -> value.
-NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {}}
+NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {},
+           ("time", "scheme"): "backward_euler"}
 
 
 def fingerprint(scene) -> str:

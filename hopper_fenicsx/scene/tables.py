@@ -305,6 +305,10 @@ class InitialSpec:
                      for value in self.velocity)
 
 
+# The time integrators (model.time_scheme says what each is).
+TIME_SCHEMES = ("backward_euler", "bdf2")
+
+
 @dataclass(frozen=True)
 class TimeSpec:
     # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
@@ -318,6 +322,8 @@ class TimeSpec:
                                         "(dynamic scenes)"),
         "error_estimate": ("true | false", "also run a companion at 2 dt and state this "
                            "run's time error in summary.json"),
+        "scheme": (" | ".join(TIME_SCHEMES), "the time integrator: backward Euler (the "
+                   "paper's, first order) or the two-step BDF2 (second order)"),
     }
     dt: float = 0.1  # the step size; also the largest one the step control returns to
     t_end: float = 1.0
@@ -329,6 +335,8 @@ class TimeSpec:
     # Also run a companion at 2 dt and state this run's time-discretisation error of the
     # wall pressures in summary.json (time_error.py); costs about half a run more.
     error_estimate: bool = False
+    # The time integrator (model.time_scheme): the paper's backward Euler, or BDF2.
+    scheme: str = "backward_euler"
 
     def __post_init__(self):
         _require(self.dt > 0 and math.isfinite(self.dt), "time.dt", f"must be > 0, got {self.dt}")
@@ -344,6 +352,8 @@ class TimeSpec:
         _require(self.grow_after >= 1, "time.grow_after", f"must be >= 1, got {self.grow_after}")
         _require(0 <= self.max_cfl, "time.max_cfl", f"must be >= 0, got {self.max_cfl}")
         _within(self.max_cfl, "time.max_cfl", "time.max_cfl")
+        _require(self.scheme in TIME_SCHEMES, "time.scheme",
+                 f"must be one of {', '.join(TIME_SCHEMES)}, got {self.scheme!r}")
 
     @property
     def dt_floor(self) -> float:
