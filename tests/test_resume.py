@@ -193,3 +193,22 @@ def test_ctrl_c_on_two_ranks_ends_in_one_line_and_resumes(tmp_path, reference):
     # To the solver's tolerance (measured 0.39 atol of the largest pressure, atol 1e-5).
     assert np.max(np.abs(values - reference_values)) < SOLVER_ATOL * np.max(
         np.abs(reference_values))
+
+
+def test_a_bdf2_run_resumes_with_both_its_levels(tmp_path, comm):
+    """BDF2 steps from x^n and x^(n-1): the checkpoint keeps both (and the last dt), so a
+    killed BDF2 run resumes onto the uninterrupted one's path. Restarting with one level
+    (a backward Euler step) would move the next step by O(dt^2), far above 1e-10."""
+    if comm.size > 1:
+        pytest.skip("runs its own processes")
+    bdf2 = ["--set=time.scheme=bdf2"]
+    reference = tmp_path / "reference"
+    subprocess.run([sys.executable, str(ROOT / "run.py"), "discharge", "-o", str(reference),
+                    *SHORT, *bdf2], check=True, cwd=ROOT, env=environment(),
+                   capture_output=True)
+    out = tmp_path / "run"
+    code, _ = stop_after_first_checkpoint(out, signal.SIGKILL, *bdf2)
+    assert code == -signal.SIGKILL
+    done = resume(out, *bdf2)
+    assert done.returncode == 0, done.stderr
+    assert_same_run(out, reference)
