@@ -6,6 +6,7 @@ from __future__ import annotations
 
 from hopper_fenicsx.model import footprint as footprints
 from hopper_fenicsx.model import state as problem_state
+from hopper_fenicsx.model import time_scheme
 from hopper_fenicsx.model.problem import Problem
 from hopper_fenicsx.numerics import options as solver_options
 from hopper_fenicsx.outputs import run_folder
@@ -30,6 +31,8 @@ def describe(problem, preceding: str | None = None) -> str:
              f"{problem.dofs} velocity dofs, {points} stress points, {problem.comm.size} "
              f"rank(s); " + ("pruned (what the scene does not need is left out)" if plan.prune
                              else "--no-prune: every piece kept")]
+    scheme = time_scheme.DESCRIPTION[scene.time.scheme]
+    lines.append(f"time: {scheme}, dt = {scene.time.dt:g} s to t = {scene.time.t_end:g} s")
     if preceding:
         lines.append(f"initial state: the end of scene '{preceding}' (run first, in memory; "
                      f"run.py {preceding} --explain shows it)")

@@ -10,11 +10,13 @@ from hopper_fenicsx.model import forms
 
 
 def held_functions(problem) -> dict:
-    """Every dolfinx Function the problem holds (its own, its material's, boundaries'
-    and stress transport's), by owner and attribute: what the run stores."""
+    """Every dolfinx Function the problem holds (its own, its material's, boundaries',
+    stress transport's and time levels'), by owner and attribute: what the run stores."""
     owners = {"problem": problem, "material": problem.material,
               "convection": problem.convection,
-              **{f"boundary {b.name}": b for b in problem.boundaries}}
+              **{f"boundary {b.name}": b for b in problem.boundaries},
+              # A two-level scheme's x^(n-1) and base (model.time_scheme); one level: none.
+              **{f"level {level.name}": level for level in problem.levels}}
     held, seen = {}, set()
     for owner, obj in owners.items():
         for attribute, value in (vars(obj).items() if obj is not None else ()):
