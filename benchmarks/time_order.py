@@ -5,7 +5,7 @@ the other scheme's finest, in the study's measures.
 
     PYTHONPATH=. OPENBLAS_NUM_THREADS=1 nice -n 10 /usr/bin/python3 benchmarks/time_order.py \
         [--cache /tmp/time_order] [--h 0.05] [--refinement 1.0] [--dts 0.004,0.002,...] \
-        [--schemes backward_euler,bdf2] [--table-only]
+        [--schemes backward_euler,bdf2] [--table-only] [--figure PNG]
 
 Runs are cached under CACHE/runs/SCHEME-hH-rR-dtDT/ (wall_pressure.csv, history.csv,
 meta.json), so the table rebuilds without running again.
@@ -128,6 +128,36 @@ def table(cache, schemes, h, refinement, dts) -> str:
     return "\n".join(lines)
 
 
+def plot_ringing(cache, schemes, h, refinement, dts, path: Path) -> None:
+    """Kinetic energy and discharge rate against time, every run of the family: the gate's
+    elastic ringing, which backward Euler damps and BDF2 keeps."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    fig, axes = plt.subplots(2, 1, figsize=(8, 6.5), sharex=True)
+    for scheme in schemes:
+        for dt in dts:
+            directory = folder(cache, scheme, h, refinement, dt)
+            if not (directory / "history.csv").exists():
+                continue
+            rows = [r for r in read_csv(directory / "history.csv") if int(r["converged"]) == 1]
+            t = [r["time"] for r in rows]
+            style = "-" if scheme == "bdf2" else "--"
+            label = f"{scheme.replace('_', ' ')}, dt {dt:g}"
+            axes[0].plot(t, [r["kinetic_energy"] for r in rows], style, label=label, lw=1.2)
+            axes[1].plot(t, [r["discharge_rate"] for r in rows], style, label=label, lw=1.2)
+    axes[0].set_ylabel("kinetic energy (J/m)")
+    axes[1].set_ylabel("discharge rate (kg/s/m)")
+    axes[1].set_xlabel("time after the gate opens (s)")
+    axes[0].legend(fontsize=8, ncol=2)
+    axes[0].set_title(f"the discharge's first {SPEC.t_end:g} s, mesh {h:g}: "
+                      "backward Euler (dashed) against BDF2 (solid)", fontsize=10)
+    for ax in axes:
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--cache", type=Path, default=Path("/tmp/time_order"))
@@ -136,6 +166,7 @@ def main(argv=None):
     parser.add_argument("--dts", default="0.004,0.002,0.001,0.0005,0.00025")
     parser.add_argument("--schemes", default="backward_euler,bdf2")
     parser.add_argument("--table-only", action="store_true")
+    parser.add_argument("--figure", type=Path, help="write the kinetic-energy figure here")
     args = parser.parse_args(argv)
     dts = [float(x) for x in args.dts.split(",")]
     schemes = args.schemes.split(",")
@@ -146,6 +177,8 @@ def main(argv=None):
     text = table(args.cache, schemes, args.h, args.refinement, dts)
     (args.cache / f"table-h{args.h:g}-r{args.refinement:g}.md").write_text(text + "\n")
     print(text)
+    if args.figure:
+        plot_ringing(args.cache, schemes, args.h, args.refinement, dts, args.figure)
 
 
 if __name__ == "__main__":
