@@ -22,10 +22,9 @@ import dolfinx.fem
 
 from hopper_fenicsx.scene.tables import TIME_SCHEMES
 
-ORDER = {"backward_euler": 1, "bdf2": 2}  # the global order of each scheme
 DESCRIPTION = {"backward_euler": "backward Euler (first order, the paper's)",
                "bdf2": "BDF2 (second order; its first step backward Euler)"}
-assert set(ORDER) == set(DESCRIPTION) == set(TIME_SCHEMES)
+assert set(DESCRIPTION) == set(TIME_SCHEMES)
 
 
 @dataclass(frozen=True)

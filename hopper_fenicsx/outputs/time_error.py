@@ -8,8 +8,9 @@ pressures and of the wall velocities fell like dt, not like dt^2 (stick-slip and
 switching make the signals non-smooth in time), and the error at t = 0.3 s is mostly carried
 from the gate opening by the plastic state, which no local estimate sees. Backward Euler's
 global error is of order 1 in dt (docs/work-precision), so with q_dt = q + C dt the run's
-error is q_dt - q = q_2dt - q_dt: the difference from the companion, no factor (BDF2's,
-`time.scheme = "bdf2"`: a third of it, `estimate`'s `order`). Window means
+error is q_dt - q = q_2dt - q_dt: the difference from the companion, no factor. BDF2
+(`time.scheme = "bdf2"`) gets no factor of 1/3 either: on the discharge it was not second
+order at dt 0.004-0.001 (docs/accuracy.md, "The time integrator"). Window means
 because the instantaneous pressures carry the gate opening's elastic ringing, whose phase
 the two step sizes damp differently.
 
@@ -80,18 +81,15 @@ class WindowMeans:
         self.sums = {float(T): np.array(v) for T, v in state["sums"]}
 
 
-def estimate(run: dict, companion: dict, order: int = 1) -> dict:
+def estimate(run: dict, companion: dict) -> dict:
     """The run's error from its window means and the companion's (both
     WindowMeans.profiles()): per output time and overall the worst wall's `MEASURES`,
-    relative to the run's own largest value of each on that wall. A scheme of global
-    `order` p has q_dt - q = (q_2dt - q_dt) / (2^p - 1): no factor for backward Euler,
-    a third for BDF2."""
-    factor = 1.0 / (2 ** order - 1)
+    relative to the run's own largest value of each on that wall."""
     per_time = {}
     for T, walls in sorted(run.items()):
         if T not in companion:
             continue
         values = [compare_profiles(companion[T][w], walls[w]) for w in walls if w in companion[T]]
-        per_time[f"{T:g}"] = {m: factor * max(v[m] for v in values) for m in MEASURES}
+        per_time[f"{T:g}"] = {m: max(v[m] for v in values) for m in MEASURES}
     overall = {m: max((v[m] for v in per_time.values()), default=None) for m in MEASURES}
     return {**overall, "at": per_time}

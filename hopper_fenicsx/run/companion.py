@@ -7,7 +7,6 @@ import dataclasses
 
 from hopper_fenicsx.errors import SolverError
 from hopper_fenicsx.model.measures import WallStations
-from hopper_fenicsx.model.time_scheme import ORDER
 from hopper_fenicsx.outputs import time_error
 from hopper_fenicsx.run import drive
 
@@ -57,6 +56,5 @@ def time_error_estimate(scene, means, mesh_file, comm, log, quiet, stop_requeste
         f"{record.runtime_s:.1f} s")
     if comm.rank != 0:
         return {}
-    order = ORDER[scene.time.scheme]
-    return {**time_error.estimate(means.profiles(), twin_means.profiles(), order),
-            "companion_dt": dt, "window_s": means.window, "order": order}
+    return {**time_error.estimate(means.profiles(), twin_means.profiles()),
+            "companion_dt": dt, "window_s": means.window}
