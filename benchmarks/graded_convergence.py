@@ -26,9 +26,9 @@ as the study does):
                (the bin wall's segment at the transition and the hopper wall's), still
                relative to the wall's largest reference segment force
     seg_corner those two segments on their own
-    seg_away2, seg_corner2  the same with two segments each side of the transition (the
-               bin wall's last two, 0.4 m, and the hopper wall's first two, 0.16 m: where the
-               error budget found the uniform meshes' error)
+    seg_away2, seg_corner2, prof_away2  the same with two segments each side of the
+               transition left out, or on their own (the bin wall's last two, 0.4 m, and the
+               hopper wall's first two, 0.16 m: where the error budget found the error)
     prof_away  prof, also without 0.1 m of each wall next to the transition
     prof_corner the RMS of p_n over those 0.1 m
 
@@ -166,15 +166,17 @@ def wall_measures(profile, reference, at_start: bool) -> dict:
     inner = (s_ref >= CORNER * length) & (s_ref <= (1 - CORNER) * length)
     d_t = s_ref if at_start else length - s_ref  # distance along the wall to the transition
     band = d_t < TRANSITION_BAND
+    band2 = d_t < 2 * length / len(per) - 1e-12  # the two segments next to the transition
     rms = lambda m: float(np.sqrt(np.mean((p - p_ref)[m] ** 2))) / peak  # noqa: E731
     return {"seg_away": float(np.max(away)), "seg_corner": float(per[k]),
             "seg_away2": float(np.max(away2)), "seg_corner2": float(np.max(per[two])),
+            "prof_away2": rms(inner & ~band2),
             "prof_away": rms(inner & ~band), "prof_corner": rms(band),
             "per_segment": per.tolist()}
 
 
 KEYS = ("seg", "prof", "seg_away", "prof_away", "seg_corner", "prof_corner", "seg_away2",
-        "seg_corner2")
+        "prof_away2", "seg_corner2")
 
 
 def measure(run: dict, ref: dict) -> dict:
@@ -229,15 +231,15 @@ def row(label: str, m: dict) -> str:
     return (f"| {label} | {pct(m['seg'])} / {pct(m['prof'])} | "
             f"{pct(m['seg_away'])} / {pct(m['prof_away'])} | "
             f"{pct(m['seg_corner'])} / {pct(m['prof_corner'])} | "
-            f"{pct(m['seg_away2'])} / {pct(m['seg_corner2'])} | "
+            f"{pct(m['seg_away2'])} / {pct(m['prof_away2'])} / {pct(m['seg_corner2'])} | "
             f"{pct(m['seg@0.05'])}, {pct(m['seg@0.1'])}, {pct(m['seg@0.3'])} | "
             f"{pct(m['seg_away@0.05'])}, {pct(m['seg_away@0.1'])}, {pct(m['seg_away@0.3'])} | "
             f"{pct(m['discharge'])} |")
 
 
 HEAD = ("| run | seg / prof | away from the transition: seg / prof | the transition's two "
-        "segments / its 0.1 m: seg / prof | two segments each side left out: seg away / those "
-        "four seg | seg at t = 0.05, 0.1, 0.3 | seg away at t = 0.05, 0.1, 0.3 | discharged "
+        "segments / its 0.1 m: seg / prof | two segments each side: seg / prof without them, "
+        "seg of those four | seg at t = 0.05, 0.1, 0.3 | seg away at t = 0.05, 0.1, 0.3 | discharged "
         "mass |\n|---|---|---|---|---|---|---|---|")
 
 
@@ -251,7 +253,7 @@ def cost_table(cache: Path, plan) -> str:
             continue
         m = run["meta"]
         load_text = (f"{m['load_before']:.1f} -> {m['load_after']:.1f}" if "load_before" in m
-                     else "(error budget's run)")
+                     else "(not recorded)")
         lines.append(f"| {name} | {h:g} | {dt:g} | {m.get('dofs', '-')} | {m.get('steps', '-')} "
                      f"| {m.get('wall_s', math.nan):.0f} | {m.get('start_utc', '-')} | "
                      f"{load_text} |")
