@@ -66,11 +66,12 @@ REFINEMENT = 0.35
 TRANSITION_BAND = 0.1  # m of each wall next to the transition left out of prof_away
 COARSE = (0.05, 0.035, 0.025)
 REFERENCE = ("graded", 0.0175, DT)
+REFERENCE_DT = ("graded", 0.0175, 0.001)
 UNIFORM_REFERENCE = ("default", 0.0175, DT)
 DT_MESH = 0.025
 PLAN = [("graded", h, DT) for h in COARSE] + [REFERENCE,
         ("graded", DT_MESH, 0.001), ("graded", DT_MESH, 0.0005),
-        ("graded", 0.0175, 0.001)]
+        REFERENCE_DT, ("graded", 0.05, 0.001), ("graded", 0.035, 0.001)]
 
 
 def folder(cache: Path, name: str, h: float, dt: float) -> Path:
@@ -249,7 +250,8 @@ def cost_table(cache: Path, plan) -> str:
     for name, h, dt in plan:
         run = load(cache, name, h, dt)
         if run is None:
-            lines.append(f"| {name} | {h:g} | {dt:g} | - | - | not run | - | - |")
+            if name == "graded":
+                lines.append(f"| {name} | {h:g} | {dt:g} | - | - | not run | - | - |")
             continue
         m = run["meta"]
         load_text = (f"{m['load_before']:.1f} -> {m['load_after']:.1f}" if "load_before" in m
@@ -278,91 +280,109 @@ def family_orders(runs: list, ref: dict | None, label: str) -> list[str]:
     return out
 
 
+def spatial_table(cache: Path, ref_key, dt: float, title: str) -> str | None:
+    """The graded and uniform families at time step dt against the reference ref_key."""
+    ref = load(cache, *ref_key)
+    if ref is None:
+        return None
+    lines = [f"Against {title}:", "", HEAD]
+    for name in ("graded", "default"):
+        for h in (*COARSE, 0.0175):
+            run = load(cache, name, h, dt)
+            if run is not None and (name, h, dt) != tuple(ref_key):
+                lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}, "
+                                 f"dt {dt:g}", measure(run, ref)))
+    return "\n".join(lines)
+
+
 def report(cache: Path) -> str:
     ref = load(cache, *REFERENCE)
-    uref = load(cache, *UNIFORM_REFERENCE)
+    ref_fine = load(cache, *REFERENCE_DT)
     parts = []
     if ref is None:
         parts.append("no graded reference (graded h 0.0175) in the cache yet")
-    # 1. the spatial family against the graded reference (and the uniform one).
-    for title, r, key in (("the graded reference (graded h 0.0175, dt 0.002)", ref, REFERENCE),
-                          ("the uniform reference (uniform h 0.0175, dt 0.002)", uref,
-                           UNIFORM_REFERENCE)):
-        if r is None:
-            continue
-        lines = [f"Against {title}:", "", HEAD]
-        for name in ("graded", "default"):
-            for h in (*COARSE, 0.0175):
-                run = load(cache, name, h, DT)
-                if run is not None and (name, h, DT) != key:
-                    lines.append(row(f"{name} h {h:g}", measure(run, r)))
-        if r is ref:
-            other = load(cache, "graded", 0.0175, 0.001)
-            if other is not None:
-                lines.append(row("graded h 0.0175, dt 0.001", measure(other, r)))
-        parts.append("\n".join(lines))
+    # 1. the spatial families against a reference at the same dt.
+    for ref_key, dt, title in (
+            (REFERENCE, DT, "the graded reference (graded h 0.0175, dt 0.002)"),
+            (REFERENCE_DT, 0.001, "the graded reference at dt 0.001 (graded h 0.0175, dt "
+                                  "0.001), every run at dt 0.001"),
+            (UNIFORM_REFERENCE, DT, "the study's uniform reference (uniform h 0.0175, dt "
+                                    "0.002)")):
+        text = spatial_table(cache, ref_key, dt, title)
+        if text:
+            parts.append(text)
     # 2. orders.
     lines = ["Observed orders over h = 0.05, 0.035, 0.025 (slope: least squares of log error "
-             "against log h, against the graded reference; Richardson: from the differences "
-             "of successive levels, where they shrink):", "",
+             "against log h, against the graded reference at the same dt; Richardson: from the "
+             "differences of successive levels, where they shrink). For the dt family the "
+             "levels are dt = 0.002, 0.001, 0.0005 and the slope is against dt 0.0005 "
+             "(two points):", "",
              "| family | measure | slope vs reference | successive differences | Richardson p |",
              "|---|---|---|---|---|"]
-    for name in ("graded", "default"):
-        runs = [(h, load(cache, name, h, DT)) for h in COARSE]
-        runs = [(h, r) for h, r in runs if r is not None]
-        lines += family_orders(runs, ref, f"{name}, dt 0.002")
-    # 3. the dt family.
+    for name, dt, r in (("graded", DT, ref), ("default", DT, ref), ("graded", 0.001, ref_fine)):
+        runs = [(h, load(cache, name, h, dt)) for h in COARSE]
+        runs = [(h, x) for h, x in runs if x is not None]
+        label = f"{'graded' if name == 'graded' else 'uniform'}, dt {dt:g}"
+        lines += (family_orders(runs, r, label) if r is not None else
+                  [f"| {label} | (no reference at dt {dt:g}) | | | |"])
     dts = (0.002, 0.001, 0.0005)
     druns = [(dt, load(cache, "graded", DT_MESH, dt)) for dt in dts]
-    druns = [(dt, r) for dt, r in druns if r is not None]
+    druns = [(dt, x) for dt, x in druns if x is not None]
     finest = druns[-1][1] if druns else None
     lines += family_orders(druns, finest if len(druns) == 3 else None,
                            f"graded h {DT_MESH:g}, dt")
     parts.append("\n".join(lines))
+    # 3. the dt family and the time error at each h.
     if len(druns) >= 2:
-        lines = [f"The dt family on graded h {DT_MESH:g} (each against the family's finest dt, "
-                 f"{druns[-1][0]:g}, and against the graded reference):", "",
-                 HEAD.replace("| run |", "| run (vs finest dt) |")]
-        for dt, r in druns[:-1]:
-            lines.append(row(f"dt {dt:g}", measure(r, finest)))
-        if ref is not None:
-            lines += ["", HEAD.replace("| run |", "| run (vs graded reference) |")]
-            for dt, r in druns:
-                lines.append(row(f"graded h {DT_MESH:g}, dt {dt:g}", measure(r, ref)))
+        lines = [f"The dt family on graded h {DT_MESH:g}, each against the family's finest dt "
+                 f"({druns[-1][0]:g}):", "", HEAD]
+        for dt, x in druns[:-1]:
+            lines.append(row(f"graded h {DT_MESH:g}, dt {dt:g}", measure(x, finest)))
         parts.append("\n".join(lines))
-    # 4. time convergence of the reference.
-    ref_fine = load(cache, "graded", 0.0175, 0.001)
-    if ref is not None and ref_fine is not None:
-        lines = ["The graded reference's own time error (dt 0.002 against dt 0.001), and the "
-                 "coarse levels against the reference at dt 0.001:", "", HEAD,
-                 row("graded h 0.0175: dt 0.002 vs dt 0.001", measure(ref, ref_fine))]
-        for h in COARSE:
-            run = load(cache, "graded", h, DT)
-            if run is not None:
-                lines.append(row(f"graded h {h:g}, dt 0.002 vs ref dt 0.001",
-                                 measure(run, ref_fine)))
-        for dt, r in druns:
-            lines.append(row(f"graded h {DT_MESH:g}, dt {dt:g} vs ref dt 0.001",
-                             measure(r, ref_fine)))
+    lines = ["Backward Euler's share at each mesh: dt 0.002 against dt 0.001 on the same mesh "
+             "(the reference's own time error is the h 0.0175 row):", "", HEAD]
+    for name in ("graded", "default"):
+        for h in (*COARSE, 0.0175):
+            a, b = load(cache, name, h, DT), load(cache, name, h, 0.001)
+            if a is not None and b is not None:
+                lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}",
+                                 measure(a, b)))
+    parts.append("\n".join(lines))
+    if ref_fine is not None:
+        lines = ["The dt 0.002 runs against the graded reference at dt 0.001 (space and time "
+                 "error together):", "", HEAD]
+        for name in ("graded", "default"):
+            for h in (*COARSE, 0.0175):
+                x = load(cache, name, h, DT)
+                if x is not None:
+                    lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}, "
+                                     "dt 0.002", measure(x, ref_fine)))
+        for dt, x in druns:
+            if dt != DT:
+                lines.append(row(f"graded h {DT_MESH:g}, dt {dt:g}", measure(x, ref_fine)))
         parts.append("\n".join(lines))
-    # 5. per segment at t = 0.3.
-    if ref is not None:
-        lines = ["Per wall at t = 0.3 against the graded reference: each of the ten segments' "
+    # 4. per segment at t = 0.3.
+    for r, title, dt in ((ref, "the graded reference at dt 0.002", DT),
+                         (ref_fine, "the graded reference at dt 0.001 (runs at dt 0.001)",
+                          0.001)):
+        if r is None:
+            continue
+        lines = [f"Per wall at t = 0.3 against {title}: each of the ten segments' "
                  "|dF| / max|F_ref| (segment 1 at s = 0: the top of the bin wall, the "
                  "transition on the hopper wall).", "",
                  "| run | wall | segments 1..10 |", "|---|---|---|"]
-        for name, h, dt in [("graded", h, DT) for h in COARSE] + [("default", h, DT) for h in
-                                                                  COARSE]:
-            run = load(cache, name, h, dt)
-            if run is None:
-                continue
-            for wall, w in measure(run, ref)["walls"].items():
-                lines.append(f"| {name} h {h:g} | {wall} | "
-                             + " ".join(pct(x) for x in w["per_segment"]) + " |")
+        for name in ("graded", "default"):
+            for h in COARSE:
+                x = load(cache, name, h, dt)
+                if x is None:
+                    continue
+                for wall, w in measure(x, r)["walls"].items():
+                    lines.append(f"| {'graded' if name == 'graded' else 'uniform'} h {h:g} | "
+                                 f"{wall} | " + " ".join(pct(v) for v in w["per_segment"]) + " |")
         parts.append("\n".join(lines))
     parts.append("Cost (serial, `MPI.COMM_SELF`, nice 10, OPENBLAS_NUM_THREADS=1, on the shared "
                  "2-core machine):\n\n" + cost_table(cache, PLAN + [
-                     ("default", h, DT) for h in (*COARSE, 0.0175)]))
+                     ("default", h, dt) for dt in (DT, 0.001) for h in (*COARSE, 0.0175)]))
     return "\n\n".join(parts)
 
 
