@@ -387,32 +387,46 @@ def report(cache: Path) -> str:
 
 
 def plot(cache: Path, path: Path) -> None:
-    """Errors against the graded reference over h: seg, seg away from the transition, the
-    transition's segments, and prof / prof away, for the graded and the uniform family."""
+    """Errors over h against the graded reference at the same dt: seg and seg without the
+    transition's two segments each side (left), prof and prof without them (right), for the
+    graded family at dt 0.002 and 0.001 and the uniform family at dt 0.002; the dotted
+    horizontal line is backward Euler's share at graded h 0.025 (dt 0.002 against 0.001)."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
-    ref = load(cache, *REFERENCE)
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4))
+    import matplotlib.ticker  # noqa: F401
+    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
     hs = np.array(COARSE)
-    for name, style in (("graded", "-o"), ("default", "--s")):
-        runs = [load(cache, name, h, DT) for h in COARSE]
-        if any(r is None for r in runs):
+    families = (("graded", DT, REFERENCE, "C0", "graded, dt 0.002"),
+                ("graded", 0.001, REFERENCE_DT, "C2", "graded, dt 0.001"),
+                ("default", DT, REFERENCE, "C3", "uniform, dt 0.002"))
+    for name, dt, ref_key, colour, label in families:
+        ref = load(cache, *ref_key)
+        runs = [load(cache, name, h, dt) for h in COARSE]
+        if ref is None or any(r is None for r in runs):
             continue
         ms = [measure(r, ref) for r in runs]
-        for ax, keys in zip(axes, (("seg", "seg_away", "seg_corner"),
-                                   ("prof", "prof_away", "prof_corner"))):
-            for key in keys:
-                ax.loglog(hs, [100 * m[key] for m in ms], style,
-                          label=f"{'graded' if name == 'graded' else 'uniform'}: {key}")
-    for ax, title in zip(axes, ("segment forces", "profiles")):
-        ax.loglog(hs, 100 * 0.02 * (hs / hs[0]) ** 1.5, "k:", label="slope 1.5")
-        ax.loglog(hs, 100 * 0.02 * (hs / hs[0]), "k-.", lw=0.8, label="slope 1")
+        for ax, (whole, away) in zip(axes, (("seg", "seg_away2"), ("prof", "prof_away2"))):
+            ax.loglog(hs, [100 * m[whole] for m in ms], "-o", color=colour,
+                      label=f"{label}: whole wall")
+            ax.loglog(hs, [100 * m[away] for m in ms], "--s", color=colour, mfc="none",
+                      label=f"{label}: without 2 segments each side of the transition")
+    a, b = load(cache, "graded", DT_MESH, DT), load(cache, "graded", DT_MESH, 0.001)
+    if a is not None and b is not None:
+        m = measure(a, b)
+        for ax, key in zip(axes, ("seg", "prof")):
+            ax.axhline(100 * m[key], color="k", ls=":", lw=1,
+                       label=f"dt 0.002 vs 0.001 at graded h {DT_MESH:g}")
+    for ax, title in zip(axes, ("worst segment force", "RMS profile")):
+        ax.loglog(hs, 1.0 * (hs / hs[-1]) ** 1.5, color="0.6", lw=0.8, label="slope 1.5")
         ax.set_xlabel("mesh size h (m)")
-        ax.set_ylabel("error against graded h 0.0175 (%)")
+        ax.set_ylabel("error against graded h 0.0175, same dt (%)")
         ax.set_title(title)
         ax.grid(alpha=0.3, which="both")
-        ax.legend(fontsize=7)
+        for axis in (ax.xaxis, ax.yaxis):
+            axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+            axis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
+        ax.legend(fontsize=6.5)
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
