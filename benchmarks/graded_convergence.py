@@ -67,11 +67,14 @@ TRANSITION_BAND = 0.1  # m of each wall next to the transition left out of prof_
 COARSE = (0.05, 0.035, 0.025)
 REFERENCE = ("graded", 0.0175, DT)
 REFERENCE_DT = ("graded", 0.0175, 0.001)
+REFERENCE_DT2 = ("graded", 0.0175, 0.0005)
+DTS = (0.002, 0.001, 0.0005)
 UNIFORM_REFERENCE = ("default", 0.0175, DT)
 DT_MESH = 0.025
 PLAN = [("graded", h, DT) for h in COARSE] + [REFERENCE,
         ("graded", DT_MESH, 0.001), ("graded", DT_MESH, 0.0005),
-        REFERENCE_DT, ("graded", 0.05, 0.001), ("graded", 0.035, 0.001)]
+        REFERENCE_DT, ("graded", 0.05, 0.001), ("graded", 0.035, 0.001),
+        ("graded", 0.05, 0.0005), ("graded", 0.035, 0.0005), REFERENCE_DT2]
 
 
 def folder(cache: Path, name: str, h: float, dt: float) -> Path:
@@ -271,7 +274,8 @@ def family_orders(runs: list, ref: dict | None, label: str) -> list[str]:
         return [f"| {label} | (fewer than three levels) | | |"]
     diffs = [measure(runs[1][1], runs[0][1]), measure(runs[2][1], runs[1][1])]
     for key in KEYS:
-        against = (slope(steps, [measure(r, ref)[key] for _, r in runs])
+        pairs = [(x, measure(r, ref)[key]) for x, r in runs if r is not ref]
+        against = (slope([x for x, _ in pairs], [e for _, e in pairs])
                    if ref is not None else math.nan)
         d12, d23 = diffs[0][key], diffs[1][key]
         p = richardson(steps, d12, d23)
@@ -306,6 +310,8 @@ def report(cache: Path) -> str:
             (REFERENCE, DT, "the graded reference (graded h 0.0175, dt 0.002)"),
             (REFERENCE_DT, 0.001, "the graded reference at dt 0.001 (graded h 0.0175, dt "
                                   "0.001), every run at dt 0.001"),
+            (REFERENCE_DT2, 0.0005, "the graded reference at dt 0.0005 (graded h 0.0175, dt "
+                                    "0.0005), every run at dt 0.0005"),
             (UNIFORM_REFERENCE, DT, "the study's uniform reference (uniform h 0.0175, dt "
                                     "0.002)")):
         text = spatial_table(cache, ref_key, dt, title)
@@ -314,12 +320,11 @@ def report(cache: Path) -> str:
     # 2. orders.
     lines = ["Observed orders over h = 0.05, 0.035, 0.025 (slope: least squares of log error "
              "against log h, against the graded reference at the same dt; Richardson: from the "
-             "differences of successive levels, where they shrink). For the dt family the "
-             "levels are dt = 0.002, 0.001, 0.0005 and the slope is against dt 0.0005 "
-             "(two points):", "",
+             "differences of successive levels, where they shrink):", "",
              "| family | measure | slope vs reference | successive differences | Richardson p |",
              "|---|---|---|---|---|"]
-    for name, dt, r in (("graded", DT, ref), ("default", DT, ref), ("graded", 0.001, ref_fine)):
+    for name, dt, r in (("graded", DT, ref), ("default", DT, ref), ("graded", 0.001, ref_fine),
+                        ("graded", 0.0005, load(cache, *REFERENCE_DT2))):
         runs = [(h, load(cache, name, h, dt)) for h in COARSE]
         runs = [(h, x) for h, x in runs if x is not None]
         label = f"{'graded' if name == 'graded' else 'uniform'}, dt {dt:g}"
@@ -329,8 +334,6 @@ def report(cache: Path) -> str:
     druns = [(dt, load(cache, "graded", DT_MESH, dt)) for dt in dts]
     druns = [(dt, x) for dt, x in druns if x is not None]
     finest = druns[-1][1] if druns else None
-    lines += family_orders(druns, finest if len(druns) == 3 else None,
-                           f"graded h {DT_MESH:g}, dt")
     parts.append("\n".join(lines))
     # 3. the dt family and the time error at each h.
     if len(druns) >= 2:
@@ -339,17 +342,30 @@ def report(cache: Path) -> str:
         for dt, x in druns[:-1]:
             lines.append(row(f"graded h {DT_MESH:g}, dt {dt:g}", measure(x, finest)))
         parts.append("\n".join(lines))
-    lines = ["Backward Euler's share at each mesh: dt 0.002 against dt 0.001 on the same mesh "
-             "(the reference's own time error is the h 0.0175 row):", "", HEAD]
+    lines = ["Backward Euler's share at each mesh: a run against the same mesh at a smaller dt "
+             "(the reference's own time error is the h 0.0175 rows):", "", HEAD]
     for name in ("graded", "default"):
         for h in (*COARSE, 0.0175):
-            a, b = load(cache, name, h, DT), load(cache, name, h, 0.001)
-            if a is not None and b is not None:
-                lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}",
-                                 measure(a, b)))
+            for dt_a, dt_b in ((DT, 0.001), (0.001, 0.0005), (DT, 0.0005)):
+                a, b = load(cache, name, h, dt_a), load(cache, name, h, dt_b)
+                if a is not None and b is not None:
+                    lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}: "
+                                     f"dt {dt_a:g} vs {dt_b:g}", measure(a, b)))
     parts.append("\n".join(lines))
-    if ref_fine is not None:
-        lines = ["The dt 0.002 runs against the graded reference at dt 0.001 (space and time "
+    lines = ["Time orders at each graded mesh (dt 0.002, 0.001, 0.0005; slope against dt "
+             "0.0005; Richardson from the successive differences):", "",
+             "| family | measure | slope vs reference | successive differences | Richardson p |",
+             "|---|---|---|---|---|"]
+    for h in (*COARSE, 0.0175):
+        runs = [(dt, load(cache, "graded", h, dt)) for dt in DTS]
+        if all(x is not None for _, x in runs):
+            lines += family_orders(runs, runs[-1][1], f"graded h {h:g}, dt")
+    parts.append("\n".join(lines))
+    best = load(cache, *REFERENCE_DT2) or ref_fine
+    best_dt = 0.0005 if load(cache, *REFERENCE_DT2) is not None else 0.001
+    if best is not None:
+        ref_fine = best
+        lines = [f"The runs against the graded reference at dt {best_dt:g} (space and time "
                  "error together):", "", HEAD]
         for name in ("graded", "default"):
             for h in (*COARSE, 0.0175):
@@ -357,9 +373,11 @@ def report(cache: Path) -> str:
                 if x is not None:
                     lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}, "
                                      "dt 0.002", measure(x, ref_fine)))
-        for dt, x in druns:
-            if dt != DT:
-                lines.append(row(f"graded h {DT_MESH:g}, dt {dt:g}", measure(x, ref_fine)))
+        for h in (*COARSE, 0.0175):
+            for dt in DTS[1:]:
+                x = load(cache, "graded", h, dt)
+                if x is not None and (h, dt) != (0.0175, best_dt):
+                    lines.append(row(f"graded h {h:g}, dt {dt:g}", measure(x, ref_fine)))
         parts.append("\n".join(lines))
     # 4. per segment at t = 0.3.
     for r, title, dt in ((ref, "the graded reference at dt 0.002", DT),
