@@ -29,6 +29,8 @@ as the study does):
     seg_away2, seg_corner2, prof_away2  the same with two segments each side of the
                transition left out, or on their own (the bin wall's last two, 0.4 m, and the
                hopper wall's first two, 0.16 m: where the error budget found the error)
+    seg_away3, prof_away3  the same without three segments each side (0.6 m of the bin wall,
+               0.24 m of the hopper wall)
     prof_away  prof, also without 0.1 m of each wall next to the transition
     prof_corner the RMS of p_n over those 0.1 m
 
@@ -74,7 +76,8 @@ DT_MESH = 0.025
 PLAN = [("graded", h, DT) for h in COARSE] + [REFERENCE,
         ("graded", DT_MESH, 0.001), ("graded", DT_MESH, 0.0005),
         REFERENCE_DT, ("graded", 0.05, 0.001), ("graded", 0.035, 0.001),
-        ("graded", 0.05, 0.0005), ("graded", 0.035, 0.0005), REFERENCE_DT2]
+        ("graded", 0.05, 0.0005), ("graded", 0.035, 0.0005), REFERENCE_DT2,
+        ("graded", 0.0125, 0.001)]
 
 
 def folder(cache: Path, name: str, h: float, dt: float) -> Path:
@@ -167,20 +170,24 @@ def wall_measures(profile, reference, at_start: bool) -> dict:
     away = np.delete(per, k)
     two = [0, 1] if at_start else [len(per) - 2, len(per) - 1]
     away2 = np.delete(per, two)
+    three = [0, 1, 2] if at_start else [len(per) - 3, len(per) - 2, len(per) - 1]
+    away3 = np.delete(per, three)
     inner = (s_ref >= CORNER * length) & (s_ref <= (1 - CORNER) * length)
     d_t = s_ref if at_start else length - s_ref  # distance along the wall to the transition
     band = d_t < TRANSITION_BAND
     band2 = d_t < 2 * length / len(per) - 1e-12  # the two segments next to the transition
+    band3 = d_t < 3 * length / len(per) - 1e-12
     rms = lambda m: float(np.sqrt(np.mean((p - p_ref)[m] ** 2))) / peak  # noqa: E731
     return {"seg_away": float(np.max(away)), "seg_corner": float(per[k]),
             "seg_away2": float(np.max(away2)), "seg_corner2": float(np.max(per[two])),
             "prof_away2": rms(inner & ~band2),
+            "seg_away3": float(np.max(away3)), "prof_away3": rms(inner & ~band3),
             "prof_away": rms(inner & ~band), "prof_corner": rms(band),
             "per_segment": per.tolist()}
 
 
 KEYS = ("seg", "prof", "seg_away", "prof_away", "seg_corner", "prof_corner", "seg_away2",
-        "prof_away2", "seg_corner2")
+        "prof_away2", "seg_corner2", "seg_away3", "prof_away3")
 
 
 def measure(run: dict, ref: dict) -> dict:
@@ -236,6 +243,7 @@ def row(label: str, m: dict) -> str:
             f"{pct(m['seg_away'])} / {pct(m['prof_away'])} | "
             f"{pct(m['seg_corner'])} / {pct(m['prof_corner'])} | "
             f"{pct(m['seg_away2'])} / {pct(m['prof_away2'])} / {pct(m['seg_corner2'])} | "
+            f"{pct(m['seg_away3'])} / {pct(m['prof_away3'])} | "
             f"{pct(m['seg@0.05'])}, {pct(m['seg@0.1'])}, {pct(m['seg@0.3'])} | "
             f"{pct(m['seg_away@0.05'])}, {pct(m['seg_away@0.1'])}, {pct(m['seg_away@0.3'])} | "
             f"{pct(m['discharge'])} |")
@@ -243,8 +251,8 @@ def row(label: str, m: dict) -> str:
 
 HEAD = ("| run | seg / prof | away from the transition: seg / prof | the transition's two "
         "segments / its 0.1 m: seg / prof | two segments each side: seg / prof without them, "
-        "seg of those four | seg at t = 0.05, 0.1, 0.3 | seg away at t = 0.05, 0.1, 0.3 | discharged "
-        "mass |\n|---|---|---|---|---|---|---|---|")
+        "seg of those four | three segments each side left out: seg / prof | seg at t = 0.05, 0.1, 0.3 | seg away at t = 0.05, 0.1, 0.3 | discharged "
+        "mass |\n|---|---|---|---|---|---|---|---|---|")
 
 
 def cost_table(cache: Path, plan) -> str:
@@ -291,7 +299,7 @@ def spatial_table(cache: Path, ref_key, dt: float, title: str) -> str | None:
         return None
     lines = [f"Against {title}:", "", HEAD]
     for name in ("graded", "default"):
-        for h in (*COARSE, 0.0175):
+        for h in (*COARSE, 0.0175, 0.0125):
             run = load(cache, name, h, dt)
             if run is not None and (name, h, dt) != tuple(ref_key):
                 lines.append(row(f"{'graded' if name == 'graded' else 'uniform'} h {h:g}, "
