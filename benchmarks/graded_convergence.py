@@ -414,17 +414,18 @@ def report(cache: Path) -> str:
 
 def plot(cache: Path, path: Path) -> None:
     """Errors over h against the graded reference at the same dt: seg and seg without the
-    transition's two segments each side (left), prof and prof without them (right), for the
-    graded family at dt 0.002 and 0.001 and the uniform family at dt 0.002; the dotted
-    horizontal line is backward Euler's share at graded h 0.025 (dt 0.002 against 0.001)."""
+    transition's three segments each side (left), prof and prof without them (right), for
+    the graded family at dt 0.002, 0.001, 0.0005 and the uniform family at dt 0.002; the
+    dotted horizontal line is the reference's own dt 0.001 against dt 0.0005."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     import matplotlib.ticker  # noqa: F401
-    fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
+    fig, axes = plt.subplots(1, 2, figsize=(11, 5.6))
     hs = np.array(COARSE)
     families = (("graded", DT, REFERENCE, "C0", "graded, dt 0.002"),
                 ("graded", 0.001, REFERENCE_DT, "C2", "graded, dt 0.001"),
+                ("graded", 0.0005, REFERENCE_DT2, "C1", "graded, dt 0.0005"),
                 ("default", DT, REFERENCE, "C3", "uniform, dt 0.002"))
     for name, dt, ref_key, colour, label in families:
         ref = load(cache, *ref_key)
@@ -432,17 +433,17 @@ def plot(cache: Path, path: Path) -> None:
         if ref is None or any(r is None for r in runs):
             continue
         ms = [measure(r, ref) for r in runs]
-        for ax, (whole, away) in zip(axes, (("seg", "seg_away2"), ("prof", "prof_away2"))):
+        for ax, (whole, away) in zip(axes, (("seg", "seg_away3"), ("prof", "prof_away3"))):
             ax.loglog(hs, [100 * m[whole] for m in ms], "-o", color=colour,
                       label=f"{label}: whole wall")
             ax.loglog(hs, [100 * m[away] for m in ms], "--s", color=colour, mfc="none",
-                      label=f"{label}: without 2 segments each side of the transition")
-    a, b = load(cache, "graded", DT_MESH, DT), load(cache, "graded", DT_MESH, 0.001)
+                      label=f"{label}: without 3 segments each side")
+    a, b = load(cache, *REFERENCE_DT), load(cache, *REFERENCE_DT2)
     if a is not None and b is not None:
         m = measure(a, b)
         for ax, key in zip(axes, ("seg", "prof")):
             ax.axhline(100 * m[key], color="k", ls=":", lw=1,
-                       label=f"dt 0.002 vs 0.001 at graded h {DT_MESH:g}")
+                       label="the reference's dt 0.001 vs 0.0005")
     for ax, title in zip(axes, ("worst segment force", "RMS profile")):
         ax.loglog(hs, 1.0 * (hs / hs[-1]) ** 1.5, color="0.6", lw=0.8, label="slope 1.5")
         ax.set_xlabel("mesh size h (m)")
@@ -452,8 +453,9 @@ def plot(cache: Path, path: Path) -> None:
         for axis in (ax.xaxis, ax.yaxis):
             axis.set_major_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
             axis.set_minor_formatter(matplotlib.ticker.FormatStrFormatter("%g"))
-        ax.legend(fontsize=6.5)
-    fig.tight_layout()
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=3, fontsize=7.5)
+    fig.tight_layout(rect=(0, 0.2, 1, 1))
     fig.savefig(path, dpi=110)
 
 
