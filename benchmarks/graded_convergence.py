@@ -70,6 +70,7 @@ COARSE = (0.05, 0.035, 0.025)
 REFERENCE = ("graded", 0.0175, DT)
 REFERENCE_DT = ("graded", 0.0175, 0.001)
 REFERENCE_DT2 = ("graded", 0.0175, 0.0005)
+FINEST = ("graded", 0.0125, 0.001)  # one level finer than the reference, at dt 0.001
 DTS = (0.002, 0.001, 0.0005)
 UNIFORM_REFERENCE = ("default", 0.0175, DT)
 DT_MESH = 0.025
@@ -320,6 +321,8 @@ def report(cache: Path) -> str:
                                   "0.001), every run at dt 0.001"),
             (REFERENCE_DT2, 0.0005, "the graded reference at dt 0.0005 (graded h 0.0175, dt "
                                     "0.0005), every run at dt 0.0005"),
+            (FINEST, 0.001, "graded h 0.0125 at dt 0.001 (one level finer than the "
+                            "reference), every run at dt 0.001"),
             (UNIFORM_REFERENCE, DT, "the study's uniform reference (uniform h 0.0175, dt "
                                     "0.002)")):
         text = spatial_table(cache, ref_key, dt, title)
@@ -332,10 +335,14 @@ def report(cache: Path) -> str:
              "| family | measure | slope vs reference | successive differences | Richardson p |",
              "|---|---|---|---|---|"]
     for name, dt, r in (("graded", DT, ref), ("default", DT, ref), ("graded", 0.001, ref_fine),
-                        ("graded", 0.0005, load(cache, *REFERENCE_DT2))):
+                        ("graded", 0.0005, load(cache, *REFERENCE_DT2)),
+                        ("graded", -0.001, load(cache, *FINEST))):
+        against_finest = dt < 0  # the same family against graded h 0.0125
+        dt = abs(dt)
         runs = [(h, load(cache, name, h, dt)) for h in COARSE]
         runs = [(h, x) for h, x in runs if x is not None]
-        label = f"{'graded' if name == 'graded' else 'uniform'}, dt {dt:g}"
+        label = (f"{'graded' if name == 'graded' else 'uniform'}, dt {dt:g}"
+                 + (" (vs graded h 0.0125)" if against_finest else ""))
         lines += (family_orders(runs, r, label) if r is not None else
                   [f"| {label} | (no reference at dt {dt:g}) | | | |"])
     dts = (0.002, 0.001, 0.0005)
