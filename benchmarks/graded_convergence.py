@@ -55,7 +55,6 @@ sys.path.insert(0, str(ROOT / "benchmarks"))
 
 from hopper_fenicsx import load_scene, run_scene  # noqa: E402
 from hopper_fenicsx.outputs.io import read_csv  # noqa: E402
-from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL  # noqa: E402
 from hopper_fenicsx.silo.wall_measures import (CORNER, compare_profiles, on_grid,  # noqa: E402
                                                segment_forces)
 from hopper_fenicsx.studies.work_precision import discharged_mass, window_mean  # noqa: E402
