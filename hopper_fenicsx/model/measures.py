@@ -84,9 +84,9 @@ class Measures:
 
     def momentum_rate_vertical(self) -> float:
         """The fill's rate of vertical momentum in the last committed step (N/m, up
-        positive): the integral of rho ((v^n - v_base) / dt + grad(v^n) v^n) . e_y (v_base, dt: the
-        scheme's, model.time_scheme; v^(n-1) and the step in backward Euler), the
-        inertia and convection terms of the residual tested with the constant e_y. The
+        positive): the integral of rho ((v^n - v_base) / dt + grad(v^n) v^n) . e_y (v_base
+        and dt the scheme's, model.time_scheme: v^(n-1) and the step in backward Euler),
+        the inertia and convection terms of the residual tested with the constant e_y. The
         discrete momentum balance of the step is then reactions = weight + this (zero in a
         quasi-static scene, and before any step)."""
         p = self.problem

@@ -34,10 +34,6 @@ class StepWeights:
     current: float = 1.0
     previous: float = 0.0
 
-    @property
-    def one_level(self) -> bool:
-        return self.previous == 0.0
-
 
 def step_weights(scheme: str, dt: float, dt_previous: float) -> StepWeights:
     """The weights of a step of length dt after one of dt_previous (0: none before)."""
