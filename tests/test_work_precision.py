@@ -55,6 +55,23 @@ def test_error_measures_of_a_known_difference():
     assert errors["profile"] == pytest.approx(inner, rel=2e-2)
 
 
+@pytest.mark.parametrize("at_start", [True, False])
+def test_the_transition_band_is_reported_apart(at_start):
+    """A 5% bump on the tenth of the wall next to the transition (at s = 0 or at the far
+    end) is all in `transition`; a 1% bump in the middle is all in the away measures."""
+    length = 2.0
+    near = (lambda s: s <= 0.2) if at_start else (lambda s: s >= length - 0.2)
+    reference = outcome_with(lambda s: np.full_like(s, 1e4))
+    run = outcome_with(lambda s: 1e4 * (1 + 0.05 * near(s) + 0.01 * (abs(s - 1.0) <= 0.1)))
+    run.ends = reference.ends = {"wall": at_start}
+    errors = wp.errors(run, reference)
+    assert errors["transition"] == pytest.approx(0.05, rel=2e-2)
+    assert errors["segment_normal"] == pytest.approx(0.05, rel=2e-2)
+    assert errors["segment_normal_away"] == pytest.approx(0.005, rel=2e-2)  # half a segment
+    rms_middle = np.sqrt(0.2 / 1.3) * 0.01  # away: 0.6 to 1.9 m (or 0.1 to 1.4 m)
+    assert errors["profile_away"] == pytest.approx(rms_middle, rel=3e-2)
+
+
 def test_window_mean_removes_a_whole_period_of_ringing():
     """Samples over one period of p = A + B sin(2 pi t / T) average to A."""
     spec = wp.StudySpec(times=(0.1,), window=0.04, samples=4, t_end=0.1)
@@ -98,27 +115,32 @@ def test_the_base_run_is_on_both_lines():
     base = load_scene("discharge")
     runs = wp.plan(wp.StudySpec(), base)
     lines = {f: sorted(getattr(r, k) for r in runs if f in r.families)
-             for f, k in (("h", "mesh_size"), ("dt", "dt"))}
+             for f, k in (("h", "mesh_size"), ("dt", "dt"), ("bdf2", "dt"))}
     assert lines["dt"] == [0.00125, 0.002, 0.0025, 0.005, 0.01]
+    # BDF2 goes one halving further: it is the time reference of both dt lines.
+    assert lines["bdf2"] == [0.000625, 0.00125, 0.002, 0.0025, 0.005, 0.01]
     assert lines["h"] == [0.0175, 0.025, 0.035, 0.05]
+    reference = wp.reference_of("dt", runs)
+    assert (reference.scheme, reference.dt) == ("bdf2", 0.000625)
+    assert wp.reference_of("bdf2", runs) == reference
     base_run = next(r for r in runs if r.key == wp.base_key(wp.StudySpec(), base))
     assert set(base_run.families) == {"h", "dt", "rtol", "mode"}
     assert len({r.key for r in runs}) == len(runs)  # each run once
 
 
-# The full study's observed orders of the window-mean segment-force error (slopes against
-# the finest run; docs/work-precision/report.md, 2 ranks, 446 s): 1.50 in dt, 0.90 in h
-# (P2). In dt the slope is above backward Euler's 1 because above dt = 0.002 the dynamic
-# step viscosity (1e-2 E dt - mu) adds an error that grows with dt (Richardson's order of
-# the three finest levels is 1.00); the quick grid (1 core, about half a minute) finds
-# 1.77 on its coarser mesh. In h it is on coarser meshes (0.1 to 0.05 against the full
-# study's 0.05 to 0.0175) and finds 2.7: there the whole wall still converges, while on
-# the full study's meshes what is left sits in the switch zone at the bin-hopper
-# transition (the bin wall's lowest three segments and the hopper's top one), whose peak
-# moves between segments as the mesh is refined. So dt is asserted at the full study's
-# order, h only to fall at an order of at least 1.
-FULL_ORDERS = {"dt": 1.50, "h": 0.90}
-MINIMUM_QUICK_ORDER = {"h": 1.0}
+# Observed orders of the window-mean segment-force error against the time reference,
+# which is the BDF2 family's finest step (backward Euler's own finest run would hide its
+# error: it damps the gate's elastic ringing that the equations keep, docs/accuracy.md).
+# Against it backward Euler's error falls at its order 1 (the quick grid, one core: 1.03;
+# the full study: see docs/work-precision/report.md) and BDF2's faster (quick grid 1.57,
+# below 2 because the ringing's phase is not resolved at these steps). In h the quick grid
+# is on coarser meshes (0.1 to 0.05 against the full study's 0.05 to 0.0175) and finds
+# 2.6: there the whole wall still converges, while on the full study's meshes what is left
+# sits at the bin-hopper transition, whose peak moves between segments as the mesh is
+# refined. So dt is asserted at backward Euler's order, BDF2 to beat it by 0.3, h only to
+# fall at an order of at least 1.
+ORDERS = {"dt": 1.0}
+MINIMUM_QUICK_ORDER = {"h": 1.0, "bdf2": 1.3}
 
 
 @pytest.fixture(scope="module")
@@ -129,7 +151,7 @@ def quick(tmp_path_factory):
     return directory, rows
 
 
-@pytest.mark.parametrize("family, knob", [("h", "mesh_size"), ("dt", "dt")])
+@pytest.mark.parametrize("family, knob", [("h", "mesh_size"), ("dt", "dt"), ("bdf2", "dt")])
 def test_quick_grid_errors_fall_with_h_and_dt(quick, family, knob):
     _, rows = quick
     line = sorted((r for r in rows if r["family"] == family and not r["reference"]),
@@ -141,7 +163,7 @@ def test_quick_grid_errors_fall_with_h_and_dt(quick, family, knob):
     if family in MINIMUM_QUICK_ORDER:
         assert order >= MINIMUM_QUICK_ORDER[family], (order, errors)
     else:
-        assert abs(order - FULL_ORDERS[family]) <= 0.3, (order, errors)
+        assert abs(order - ORDERS[family]) <= 0.3, (order, errors)
 
 
 def test_quick_study_writes_its_outputs(quick):

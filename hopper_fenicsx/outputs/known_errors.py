@@ -25,12 +25,16 @@ IGNORED = {"name": None, "description": None, "output": None,
            "geometry": ("mesh_size",),
            "solver": ("degree", "rtol", "atol", "jacobian", "refresh_ratio", "linear",
                       "line_search", "max_iterations", "stall_iterations", "creep_iterations"),
-           "time": ("dt", "t_end", "error_estimate")}
+           "time": ("dt", "t_end", "error_estimate", "scheme")}
 MEASURES = ("segment_normal", "profile")
+# Stated where the study measured them: the same without the bin-hopper transition's
+# segments (whose pressures do not converge), and those segments on their own.
+PARTS = ("segment_normal_away", "profile_away", "transition")
 # Keys the scene language gained after the stored studies ran, left out of the fingerprint
 # at the value that is the scene those studies ran (section, key) -> value.
-NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {},
-           ("time", "scheme"): "backward_euler"}
+NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {}}
+# The time integrator of each temporal family (the time scheme is a study knob).
+SCHEMES = {"dt": None, "bdf2": "bdf2"}
 
 
 def fingerprint(scene) -> str:
@@ -63,11 +67,14 @@ def build(scene, rows: list[dict], window: str, best) -> dict:
             continue
         if int(r["reference"]) and not any(values.values()):
             continue  # measured against itself: its error is not known
+        values.update({m: best(r, m) for m in PARTS if math.isfinite(best(r, m))})
         if r["family"] in ("h", "P1"):
             out["spatial"].append({"mesh_size": r["mesh_size"], "degree": int(r["degree"]),
                                    "at_dt": r["dt"], **values})
-        elif r["family"] == "dt":
-            out["temporal"].append({"dt": r["dt"], "on_mesh_size": r["mesh_size"], **values})
+        elif r["family"] in SCHEMES:
+            scheme = SCHEMES[r["family"]] or scene.time.scheme
+            out["temporal"].append({"dt": r["dt"], "on_mesh_size": r["mesh_size"],
+                                    "scheme": scheme, **values})
     return out
 
 
@@ -84,7 +91,9 @@ def lookup(scene, directory: Path = KNOWN) -> dict | None:
         h, degree, dt = scene.geometry.mesh_size, scene.solver.degree, scene.time.dt
         spatial = next((e for e in known["spatial"] if math.isclose(e["mesh_size"], h)
                         and e["degree"] == degree), None)
-        temporal = next((e for e in known["temporal"] if math.isclose(e["dt"], dt)), None)
+        scheme = scene.time.scheme  # a study before the knob ran backward Euler only
+        temporal = next((e for e in known["temporal"] if math.isclose(e["dt"], dt)
+                         and e.get("scheme", "backward_euler") == scheme), None)
         if spatial is None and temporal is None:
             return None
         return {"study": known["window"], "spatial": spatial, "temporal": temporal}

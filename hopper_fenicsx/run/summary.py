@@ -85,12 +85,21 @@ def error_line(summary: dict) -> str:
                      f"{100 * estimate['segment_normal']:.2g}% in segment forces, "
                      f"{100 * estimate['profile']:.2g}% in profiles")
     study = summary.get("study_errors") or {}
-    known = [f"{kind} {100 * study[kind]['segment_normal']:.2g}% / "
-             f"{100 * study[kind]['profile']:.2g}%" for kind in ("spatial", "temporal")
-             if study.get(kind)]
+    kinds = [kind for kind in ("spatial", "temporal") if study.get(kind)]
+    pct = lambda value: f"{100 * value:.2g}%"  # noqa: E731
+    known = [f"{kind} {pct(study[kind]['segment_normal'])} / {pct(study[kind]['profile'])}"
+             for kind in kinds]
     if known:
         parts.append("the work-precision study's error for this mesh and step (segment "
                      f"forces / profiles): {', '.join(known)}")
+    away = [f"{kind} {pct(study[kind]['segment_normal_away'])} / "
+            f"{pct(study[kind]['profile_away'])}" for kind in kinds
+            if "segment_normal_away" in study[kind]]
+    if away:
+        band = ", ".join(f"{kind} {pct(study[kind]['transition'])}" for kind in kinds
+                         if "transition" in study[kind])
+        parts.append(f"without the bin-hopper transition's segments {', '.join(away)}"
+                     + (f" (those segments: {band})" if band else ""))
     return "; ".join(parts)
 
 

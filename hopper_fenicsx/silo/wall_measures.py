@@ -10,6 +10,11 @@ import numpy as np
 
 SEGMENTS = 10
 CORNER = 0.05  # share of a wall's length next to each end reported apart
+# Segments of each wall next to the bin-hopper transition reported apart as its band: the
+# shear bands rooted at that re-entrant corner move the pressures there by 2-9% between
+# meshes and steps without converging (docs/accuracy.md), while three segments out the
+# walls agree to 1-2% (docs/graded-convergence.md).
+TRANSITION_SEGMENTS = 3
 GRID = 2001  # points of the common arc-length grid on which runs are compared
 #: y values closer than this (m) are the same height when the two walls are averaged.
 Y_DECIMALS = 6
@@ -64,24 +69,57 @@ def on_grid(profile, s_ref):
     return np.interp(s_ref, stretched, p), np.interp(s_ref, stretched, tau)
 
 
-def compare_profiles(profile, reference) -> dict:
+def compare_profiles(profile, reference, transition_at_start: bool | None = None) -> dict:
     """One wall's (s, p_n, tau) profile against a reference one, each measure relative to
     the reference's largest value of it: `profile` (RMS of p_n without the CORNER share
     next to each end), `corner` (the same at the ends), `segment_normal`/`segment_shear`
-    (the worst of the SEGMENTS forces), `resultant_normal`/`resultant_shear`."""
+    (the worst of the SEGMENTS forces), `resultant_normal`/`resultant_shear`.
+
+    For a wall that ends at the bin-hopper transition (`transition_at_start`: whether that
+    end is s = 0), `segment_normal_away`/`profile_away` leave its TRANSITION_SEGMENTS next
+    to the transition out, and `transition` is the worst segment force among them; on
+    other walls the away measures are the whole wall's."""
     s_ref, p_ref, tau_ref = reference
     p, tau = on_grid(profile, s_ref)
-    inner = (s_ref >= CORNER * s_ref[-1]) & (s_ref <= (1 - CORNER) * s_ref[-1])
+    length = s_ref[-1]
+    inner = (s_ref >= CORNER * length) & (s_ref <= (1 - CORNER) * length)
     peak = max(float(np.max(np.abs(p_ref))), 1e-300)
-    value = {"profile": float(np.sqrt(np.mean((p - p_ref)[inner] ** 2))) / peak,
-             "corner": float(np.sqrt(np.mean((p - p_ref)[~inner] ** 2))) / peak}
+    rms = lambda where: float(np.sqrt(np.mean((p - p_ref)[where] ** 2))) / peak  # noqa: E731
+    value = {"profile": rms(inner), "corner": rms(~inner)}
     for name, a, b in (("normal", p, p_ref), ("shear", tau, tau_ref)):
         fa, fb = segment_forces(s_ref, a), segment_forces(s_ref, b)
-        value[f"segment_{name}"] = (float(np.max(np.abs(fa - fb)))
-                                    / max(float(np.max(np.abs(fb))), 1e-300))
+        scale = max(float(np.max(np.abs(fb))), 1e-300)
+        value[f"segment_{name}"] = float(np.max(np.abs(fa - fb))) / scale
         value[f"resultant_{name}"] = (abs(float(fa.sum() - fb.sum()))
                                       / max(abs(float(fb.sum())), 1e-300))
+        if name == "normal":
+            per = np.abs(fa - fb) / scale
+    if transition_at_start is None:
+        value.update(segment_normal_away=value["segment_normal"],
+                     profile_away=value["profile"])
+        return value
+    band = np.arange(TRANSITION_SEGMENTS) if transition_at_start else \
+        np.arange(SEGMENTS - TRANSITION_SEGMENTS, SEGMENTS)
+    to_transition = s_ref if transition_at_start else length - s_ref
+    near = to_transition < TRANSITION_SEGMENTS * length / SEGMENTS - 1e-12
+    value["segment_normal_away"] = float(np.max(np.delete(per, band)))
+    value["profile_away"] = rms(inner & ~near)
+    value["transition"] = float(np.max(per[band]))
     return value
+
+
+def transition_ends(rows: list[dict], walls: dict, transition_y: float) -> dict:
+    """Per wall name in `walls` (the bin and hopper walls' names): whether its end at the
+    bin-hopper transition (height `transition_y`) is its s = 0 end, from its stations."""
+    out = {}
+    for wall in walls:
+        side = [r for r in rows if r["wall"] == wall and r["x"] >= 0]
+        if not side:
+            continue
+        first = min(side, key=lambda r: r["s"])
+        last = max(side, key=lambda r: r["s"])
+        out[wall] = abs(first["y"] - transition_y) < abs(last["y"] - transition_y)
+    return out
 
 
 def wall_profile(rows: list[dict], wall: str, time: float,

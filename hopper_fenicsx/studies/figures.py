@@ -10,10 +10,13 @@ from hopper_fenicsx.outputs.figures import pyplot, save
 
 
 FAMILY_STYLE = {"h": ("tab:blue", "o", "mesh size, P2"), "P1": ("tab:cyan", "v", "mesh size, P1"),
-                "dt": ("tab:orange", "s", "time step"), "rtol": ("tab:green", "^", "rtol"),
+                "dt": ("tab:orange", "s", "time step"),
+                "bdf2": ("tab:purple", "P", "time step, BDF2"), "rtol": ("tab:green", "^", "rtol"),
                 "mode": ("tab:red", "D", "frozen Jacobian")}
 STUDY_MEASURES = (("segment_normal", "wall-segment normal force"),
                   ("profile", "wall-pressure profile"))
+AWAY_MEASURES = (("segment_normal_away", "segment force, transition's segments out"),
+                 ("profile_away", "profile, transition's segments out"))
 
 
 def _measured(rows, family, measure, knob):
@@ -27,8 +30,11 @@ def plot_work_precision(path: Path, rows: list[dict]) -> Path:
     """Error against wall time, log-log: a curve per knob family, the base run (the
     scene's defaults) ringed; errors against each family's own reference."""
     plt = pyplot()
-    fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
-    for ax, (measure, label) in zip(axes, STUDY_MEASURES):
+    measures = STUDY_MEASURES + tuple(m for m in AWAY_MEASURES
+                                      if any(np.isfinite(r.get(m[0], np.nan)) for r in rows))
+    fig, axes = plt.subplots(len(measures) // 2, 2, figsize=(11, 4.6 * (len(measures) // 2)),
+                             squeeze=False)
+    for ax, (measure, label) in zip(axes.ravel(), measures):
         for family, (colour, marker, name) in FAMILY_STYLE.items():
             members = _measured(rows, family, measure, "wall_s")
             if not members:
@@ -46,7 +52,8 @@ def plot_work_precision(path: Path, rows: list[dict]) -> Path:
         ax.set_title(label)
         ax.grid(True, which="both", alpha=0.3)
         ax.legend(fontsize=8)
-    return save(fig, path, "Work against precision (each family against its own finest run)")
+    return save(fig, path, "Work against precision (each family against its finest run; both "
+                "dt families against the BDF2 one's)")
 
 
 def plot_convergence(path: Path, rows: list[dict], orders: dict) -> Path:
@@ -54,7 +61,7 @@ def plot_convergence(path: Path, rows: list[dict], orders: dict) -> Path:
     plt = pyplot()
     fig, axes = plt.subplots(1, 2, figsize=(11, 4.6))
     panels = ((axes[0], ("h", "P1"), "mesh_size", "mesh size h (m)"),
-              (axes[1], ("dt",), "dt", "time step dt (s)"))
+              (axes[1], ("dt", "bdf2"), "dt", "time step dt (s)"))
     for ax, families, knob, xlabel in panels:
         for family in families:
             colour, _, name = FAMILY_STYLE[family]

@@ -23,14 +23,20 @@ from pathlib import Path
 import numpy as np
 
 from hopper_fenicsx.errors import SceneError, SolverError
-from hopper_fenicsx.scene.geometry import BIN_WALL
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
 from hopper_fenicsx.scene.spec import load_scene
 from hopper_fenicsx.outputs import known_errors
 from hopper_fenicsx.outputs import time_error
-from hopper_fenicsx.silo.wall_measures import compare_profiles, on_grid as _on_grid, wall_profiles
+from hopper_fenicsx.silo.wall_measures import (compare_profiles, on_grid as _on_grid,
+                                               transition_ends, wall_profiles)
 from hopper_fenicsx.studies.precision_report import best as _best, fits, report
 
-FAMILIES = ("h", "P1", "dt", "rtol", "mode")
+FAMILIES = ("h", "P1", "dt", "bdf2", "rtol", "mode")
+# Each time integrator's order: the time reference is the finest step of the highest order.
+SCHEME_ORDER = {"backward_euler": 1, "bdf2": 2}
+# The measures also stated against a Richardson extrapolation (`*_rx`).
+RX_MEASURES = ("segment_normal", "profile", "segment_normal_away", "profile_away",
+               "transition", "discharge")
 
 
 @dataclass(frozen=True)
@@ -49,6 +55,12 @@ class StudySpec:
     dts: tuple = (0.01, 0.005, 0.0025, 0.00125)
     rtols: tuple = (1e-6, 1e-8, 1e-11)
     p1: bool = True  # the "P1" family
+    # The "bdf2" family: the dt grid (and one halving more, to be the time reference of
+    # both dt families) under time.scheme = "bdf2" when the base scheme is backward Euler.
+    # Backward Euler's own dt family cannot see its error on the discharge: it damps the
+    # gate's elastic ringing that the equations keep (docs/accuracy.md, "The time
+    # integrator").
+    bdf2: bool = True
     frozen: bool = True  # the "mode" family
     # Base values of the knobs a family holds; 0: the scene's own.
     mesh_size: float = 0.0
@@ -110,33 +122,36 @@ class Run:
     dt: float
     rtol: float
     mode: str  # "newton" | "frozen"
+    scheme: str = "backward_euler"  # time.scheme
     families: tuple = ()
 
     @property
     def key(self) -> tuple:
-        return (self.mesh_size, self.degree, self.dt, self.rtol, self.mode)
+        return (self.mesh_size, self.degree, self.dt, self.rtol, self.mode, self.scheme)
 
     @property
     def name(self) -> str:
+        scheme = "" if self.scheme == "backward_euler" else f"-{self.scheme}"
         return (f"h{self.mesh_size:g}-P{self.degree}-dt{self.dt:g}-rtol{self.rtol:g}-"
-                f"{self.mode}")
+                f"{self.mode}{scheme}")
 
     def overrides(self) -> list[str]:
         mode = (["solver.jacobian=frozen", "solver.linear=krylov"]
                 if self.mode == "frozen" else [])
         return [f"geometry.mesh_size={self.mesh_size}", f"solver.degree={self.degree}",
-                f"time.dt={self.dt}", f"solver.rtol={self.rtol}", *mode]
+                f"time.dt={self.dt}", f"solver.rtol={self.rtol}",
+                f"time.scheme={self.scheme}", *mode]
 
 
 def plan(spec: StudySpec, base) -> list[Run]:
     """The study's runs, each once, in the order they run (cheap first). `base`: the
     scene with the study's overrides, whose knobs are the base values."""
-    h0, degree0, dt0, rtol0, mode0 = base_key(spec, base)
+    h0, degree0, dt0, rtol0, mode0, scheme0 = base_key(spec, base)
     runs: dict[tuple, Run] = {}
 
     def add(family, **knobs):
-        run = Run(**{**dict(mesh_size=h0, degree=degree0, dt=dt0, rtol=rtol0, mode=mode0),
-                     **knobs})
+        run = Run(**{**dict(mesh_size=h0, degree=degree0, dt=dt0, rtol=rtol0, mode=mode0,
+                            scheme=scheme0), **knobs})
         old = runs.get(run.key)
         runs[run.key] = dataclasses.replace(run, families=(old.families if old else ())
                                             + (family,))
@@ -147,6 +162,9 @@ def plan(spec: StudySpec, base) -> list[Run]:
             add("P1", mesh_size=h, degree=1)
     for dt in sorted(set(spec.dts) | {dt0}):  # the base dt is on the line, in the grid or not
         add("dt", dt=dt)
+    if spec.bdf2 and scheme0 == "backward_euler":
+        for dt in sorted(set(spec.dts) | {dt0, min(spec.dts) / 2}):
+            add("bdf2", dt=dt, scheme="bdf2")
     for rtol in spec.rtols:
         add("rtol", rtol=rtol)
     if spec.frozen and mode0 == "newton":
@@ -159,7 +177,8 @@ def plan(spec: StudySpec, base) -> list[Run]:
 def base_key(spec: StudySpec, base) -> tuple:
     return Run(mesh_size=spec.mesh_size or base.geometry.mesh_size, degree=base.solver.degree,
                dt=spec.dt or base.time.dt, rtol=base.solver.rtol,
-               mode="frozen" if base.solver.jacobian == "frozen" else "newton").key
+               mode="frozen" if base.solver.jacobian == "frozen" else "newton",
+               scheme=base.time.scheme).key
 
 
 def reference_of(family: str, runs: list[Run], completed=lambda run: True) -> Run | None:
@@ -171,8 +190,9 @@ def reference_of(family: str, runs: list[Run], completed=lambda run: True) -> Ru
     members = [r for r in runs if family in r.families]
     if family in ("h", "P1"):
         return finest([r for r in runs if "h" in r.families], lambda r: r.mesh_size)
-    if family == "dt":
-        return finest(members, lambda r: r.dt)
+    if family in ("dt", "bdf2"):  # every dt family against the best of them
+        return finest([r for r in runs if {"dt", "bdf2"} & set(r.families)],
+                      lambda r: (-SCHEME_ORDER[r.scheme], r.dt))
     if family == "rtol":
         return finest(members, lambda r: r.rtol)
     return finest([r for r in members if r.mode == "newton"], lambda r: 0)
@@ -239,6 +259,7 @@ class Outcome:
     discharged: float = math.nan
     janssen: float = math.nan
     switch: float = math.nan  # the design report's switch pressure (Pa; design.py)
+    ends: dict = dataclasses.field(default_factory=dict)  # wall -> transition at s = 0?
 
 
 def switch_pressure(rows: list[dict], scene) -> float:
@@ -279,6 +300,10 @@ def execute(run: Run, spec: StudySpec, directory: Path, comm) -> Outcome:
         outcome.discharged = discharged_mass(read_csv(result.directory / "history.csv"))
         outcome.janssen = janssen_model_error(rows, scene)
         outcome.switch = switch_pressure(rows, scene)
+        geometry = scene.silo_geometry()
+        walls = [scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL)]
+        if geometry is not None and all(walls):
+            outcome.ends = transition_ends(rows, walls, geometry.transition_y)
     result.problem = None  # free the PETSc objects before the next run
     return outcome
 
@@ -291,19 +316,24 @@ def errors(outcome: Outcome, reference: Outcome) -> dict:
     out = {}
     walls = sorted(set.intersection(*(set(p) for p in reference.profiles.values())))
     measures = ("profile", "corner", "segment_normal", "segment_shear", "resultant_normal",
-                "resultant_shear")
+                "resultant_shear", "segment_normal_away", "profile_away", "transition")
+    summary = ("segment_normal", "profile", "segment_normal_away", "profile_away")
     for t, walls_at_t in reference.profiles.items():
         at_t = {}
         for wall in walls:
-            value = compare_profiles(outcome.profiles[t][wall], walls_at_t[wall])
+            value = compare_profiles(outcome.profiles[t][wall], walls_at_t[wall],
+                                     reference.ends.get(wall))
             for k in measures:
-                key = f"{k}_{wall}"
-                out[key] = max(out.get(key, 0.0), value[k])
+                if k in value:
+                    key = f"{k}_{wall}"
+                    out[key] = max(out.get(key, 0.0), value[k])
             at_t[wall] = value
-        for k in ("segment_normal", "profile"):
+        for k in summary:
             out[f"{k}@{t:g}"] = max(at_t[w][k] for w in walls)
-    out["segment_normal"] = max(out[f"segment_normal_{w}"] for w in walls)
-    out["profile"] = max(out[f"profile_{w}"] for w in walls)
+    for k in summary:
+        out[k] = max(out[f"{k}_{w}"] for w in walls)
+    if any(f"transition_{w}" in out for w in walls):
+        out["transition"] = max(out.get(f"transition_{w}", 0.0) for w in walls)
     out["discharge"] = (abs(outcome.discharged - reference.discharged)
                         / max(abs(reference.discharged), 1e-300)
                         if reference.discharged else math.nan)
@@ -343,7 +373,8 @@ def extrapolated(levels: list[tuple[float, Outcome]]) -> tuple[float, Outcome] |
             p2, tau2 = _on_grid(middle.profiles[t][w], s)
             profiles[t][w] = (s, p3 + factor * (p3 - p2), tau3 + factor * (tau3 - tau2))
     discharged = fine.discharged + factor * (fine.discharged - middle.discharged)
-    return order, Outcome(fine.run, ok=True, profiles=profiles, discharged=discharged)
+    return order, Outcome(fine.run, ok=True, profiles=profiles, discharged=discharged,
+                          ends=fine.ends)
 
 
 def run_study(spec: StudySpec, directory: Path, comm=None, log=print) -> list[dict]:
@@ -392,14 +423,23 @@ def extrapolations(spec: StudySpec, runs: list[Run], outcomes: dict) -> dict:
     applies (see `extrapolated`), from the grid's own levels (a base value off the grid's
     ratio is left out); P1 is measured against h's."""
     out = {}
-    for family, knob, grid in (("h", "mesh_size", spec.mesh_sizes), ("dt", "dt", spec.dts)):
+    # Time's limit from the second-order family when the study has one (backward Euler's
+    # own levels converge to its damped ringing, not to the equations' solution).
+    second = any("bdf2" in r.families for r in runs)
+    time_family = "bdf2" if second else "dt"
+    time_grid = (*spec.dts, min(spec.dts) / 2) if second else spec.dts
+    for family, knob, grid in (("h", "mesh_size", spec.mesh_sizes),
+                               (time_family, "dt", time_grid)):
         levels = [(getattr(r, knob), outcomes[r.key]) for r in runs
-                  if family in r.families and getattr(r, knob) in grid]
+                  if family in r.families and any(math.isclose(getattr(r, knob), g)
+                                                  for g in grid)]
         found = extrapolated(levels)
         if found is not None:
             out[family] = found
     if "h" in out:
         out["P1"] = out["h"]
+    if time_family in out:
+        out["dt"] = out[time_family]
     return out
 
 
@@ -425,7 +465,7 @@ def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) ->
                    "janssen_model": outcome.janssen, "switch_pa": outcome.switch}
             if outcome.ok and ref_outcome.ok and outcome.profiles:
                 row.update(errors(outcome, ref_outcome))
-            if family == "dt" and outcome.ok and outcome.profiles:
+            if family in ("dt", "bdf2") and outcome.ok and outcome.profiles:
                 row.update(_time_error_estimate(run, runs, outcomes))
                 instant = errors(dataclasses.replace(outcome, profiles=outcome.instant),
                                  dataclasses.replace(ref_outcome, profiles=ref_outcome.instant))
@@ -434,8 +474,7 @@ def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) ->
                 if family in richardson:
                     against = errors(outcome, richardson[family][1])
                     row.update({f"{k}_rx": v for k, v in against.items()
-                                if k in ("segment_normal", "profile", "discharge")
-                                or "@" in k})
+                                if k in RX_MEASURES or "@" in k})
             rows.append(row)
     columns = sorted({k for r in rows for k in r}, key=lambda k: _column_rank(k))
     return [{k: r.get(k, math.nan) for k in columns} for r in rows]
@@ -444,7 +483,8 @@ def table(runs: list[Run], outcomes: dict, base_key: tuple, richardson: dict) ->
 def _time_error_estimate(run: Run, runs: list[Run], outcomes: dict) -> dict:
     """What `time.error_estimate` would state for this run: its window means against the
     dt family's run at twice its step (time_error.estimate), as `estimate_M@T`."""
-    twin = next((r for r in runs if "dt" in r.families and math.isclose(r.dt, 2 * run.dt)
+    twin = next((r for r in runs if {"dt", "bdf2"} & set(r.families)
+                 and r.scheme == run.scheme and math.isclose(r.dt, 2 * run.dt)
                  and r.mesh_size == run.mesh_size and outcomes[r.key].ok
                  and outcomes[r.key].profiles), None)
     if twin is None:
