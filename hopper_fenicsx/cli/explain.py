@@ -33,6 +33,9 @@ def describe(problem, preceding: str | None = None) -> str:
                              else "--no-prune: every piece kept")]
     scheme = time_scheme.DESCRIPTION[scene.time.scheme]
     lines.append(f"time: {scheme}, dt = {scene.time.dt:g} s to t = {scene.time.t_end:g} s")
+    law = plan.piece("viscous")
+    lines.append(f"rate law: {scene.material.viscous}, " + (law.reason if plan.needed("viscous")
+                                                          else f"left out ({law.reason})"))
     if preceding:
         lines.append(f"initial state: the end of scene '{preceding}' (run first, in memory; "
                      f"run.py {preceding} --explain shows it)")

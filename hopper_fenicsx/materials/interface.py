@@ -3,7 +3,8 @@ scene's `material.model` and `material.viscous` to them.
 
 A material is the rate-independent part of the stress (elastic, Mohr-Coulomb): it keeps the
 stress history at the quadrature points and states the trial stress the residual assembles.
-A rate law is the rate-dependent part added to it (the paper's Newtonian 2 mu dev d). Adding
+A rate law is the rate-dependent part added to it (the paper's Newtonian 2 mu dev d, or
+the mu(I) excess over Mohr-Coulomb, docs/mu-i.md). Adding
 one is one file in this folder and one line in a registry below. Entries are "module:Class"
 strings, imported on use, so a scene is checked without UFL or dolfinx.
 """
@@ -20,6 +21,7 @@ MATERIALS = {
 }
 RATE_LAWS = {
     "newtonian": "hopper_fenicsx.materials.newtonian:Newtonian",
+    "mu_i": "hopper_fenicsx.materials.mu_i:MuI",
 }
 
 

@@ -76,10 +76,15 @@ def step_viscosity_reason(scene) -> tuple[bool, str]:
         return False, "solver.dynamic_step_viscosity = 0"
     # Retries only shorten the step, so the scene's dt decides.
     floor = solver.dynamic_step_viscosity * material.E * scene.time.dt
-    if floor > materials.rate_law_for(material).floor_viscosity * (1 + 1e-9):
-        return True, (f"material.viscosity = {material.viscosity:g} Pa s is below "
+    least = materials.rate_law_for(material).floor_viscosity
+    if material.viscous == "newtonian":
+        what = f"material.viscosity = {material.viscosity:g} Pa s"
+    else:  # a rate law whose viscosity varies: its least one (its floor)
+        what = f"the {material.viscous} law's floor viscosity {least:.4g} Pa s"
+    if floor > least * (1 + 1e-9):
+        return True, (f"{what} is below "
                       f"{solver.dynamic_step_viscosity:g} E dt = {floor:.4g} Pa s")
-    return False, (f"material.viscosity = {material.viscosity:g} Pa s >= "
+    return False, (f"{what} >= "
                    f"{solver.dynamic_step_viscosity:g} E dt = {floor:.4g} Pa s")
 
 

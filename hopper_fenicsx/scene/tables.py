@@ -182,12 +182,16 @@ class MaterialSpec:
         "psi": ("[0, phi]", "dilatancy angle, degrees (psi < phi: non-associated flow)"),
         "c": (">= 0", "cohesion, Pa"),
         "viscosity": (">= 0", "viscosity mu of the Newtonian viscous stress 2 mu dev(d), Pa s "
-                              "(0: none)"),
+                              "(0: none); mu_i: the least viscosity (0: rho d sqrt(g d))"),
         "tension_cutoff": ("-1 (none), or 0 to c cot(phi); mohr_coulomb only",
                            "the largest admissible principal stress, Pa"),
-        "viscous": ('"newtonian"', "the rate-dependent part added to the material's stress"),
-        "viscous_parameters": ("a table of name = number; none for newtonian",
-                               "the rate law's parameters other than viscosity"),
+        "viscous": ('"newtonian" | "mu_i"', "the rate-dependent part added to the material's "
+                    "stress: the paper's Newtonian law, or the mu(I) excess over Mohr-Coulomb "
+                    "(docs/mu-i.md)"),
+        "viscous_parameters": ("a table of name = number; none for newtonian; mu_i: mu_2, I_0, "
+                               "grain_size, grain_density or solid_fraction, mu_s (checked "
+                               "against sin(phi))", "the rate law's parameters other than "
+                               "viscosity"),
     }
     model: str = "elastic"  # materials.interface.MATERIALS
     rho: float = 1600.0  # kg/m3
