@@ -401,3 +401,20 @@ def test_axisymmetric_triaxial_cell_without_the_law(tmp_path):
     s_rr, s_zz = triaxial_stresses(tmp_path, "triaxial-mc", triaxial_cell(0.1, {
         "viscosity": 0.0}))
     assert (s_rr - s_zz) / -(s_rr + s_zz) == pytest.approx(MU_S, rel=1e-5)
+
+
+def test_a_short_discharge_runs_with_the_law(tmp_path):
+    """The dynamic path (inertia, stress transport, the dynamic step viscosity against the
+    law's floor): a coarse discharge's first steps converge with material.viscous = mu_i."""
+    from hopper_fenicsx import load_scene
+    scene = load_scene("discharge", ["material.viscous=mu_i", "material.viscosity=0",
+                                     "geometry.mesh_size=0.2", "time.t_end=0.006",
+                                     "output.times=[0.006]", "output.xdmf=false",
+                                     "output.figures=false"])
+    comm = MPI.COMM_WORLD
+    folder = comm.bcast(str(tmp_path / "discharge") if comm.rank == 0 else None)
+    result = run_scene(scene, folder, comm, quiet=True)
+    assert "viscous" in result.summary["terms"]
+    rows = comm.bcast(read_csv(result.directory / "history.csv") if comm.rank == 0 else None)
+    steps = [r for r in rows if r["time"] > 0]
+    assert steps and all(r["converged"] > 0 for r in steps)
