@@ -180,7 +180,13 @@ class MuI:
                        f"{self.floor_viscosity:.4g} Pa s")
 
     def pressure(self, stress):
-        """p = -(s_1 + s_3) / 2 of a stress 4-vector (UFL), clipped at 0 in tension."""
+        """p = -(s_1 + s_3) / 2 of a stress 4-vector (UFL), clipped at 0 in tension.
+
+        Not the 3-D mean -tr(s) / 3: the Mohr-Coulomb part's largest shear stress is
+        sin(phi) times this p, so the two parts add up to mu(I) p with one p whatever the
+        intermediate (out-of-plane or hoop) stress is; in plane strain that stress stays
+        where elasticity put it (2 nu s_xx after an in-plane confinement), and the 3-D mean
+        put the shear cell's tau / p 3.5% below mu(I) at I = 1 (docs/mu-i.md)."""
         import ufl
         mean = (stress[0] + stress[1]) / 2
         radius = ufl.sqrt(((stress[0] - stress[1]) / 2) ** 2 + stress[3] ** 2)
@@ -203,5 +209,7 @@ class MuI:
         dev = [d[i] - mean for i in range(3)] + [d[3]]
         rate = ufl.sqrt(2 * (dev[0] ** 2 + dev[1] ** 2 + dev[2] ** 2 + 2 * dev[3] ** 2)
                         + RATE_FLOOR ** 2)
+        # p of the last committed stress (BDF2 too): explicit in p, implicit in v, so the
+        # UFL derivative of this stress in v is its consistent tangent
         eta = self.viscosity(self.pressure(ctx.stress_n), rate)
         return ufl.as_vector([2 * eta * component for component in dev])
