@@ -30,9 +30,11 @@ def rows_of(path: Path) -> list[dict]:
 
 
 def totals(rows: list[dict], measure: str, families=("h", "P1", "dt", "bdf2")) -> list[tuple]:
-    """(wall s, estimated total, label) per run on the two lines."""
+    """(wall s, estimated total, label) per run on the two lines, references left out."""
     from hopper_fenicsx.studies.precision_report import estimated_totals
-    picked = [r for r in estimated_totals(rows) if r["family"] in families]
+    # A family's reference is measured against itself: its own error is not known.
+    picked = [r for r in estimated_totals(rows) if r["family"] in families
+              and not int(r["reference"])]
     out = []
     for r in picked:
         value = r.get(f"total_{measure}", math.nan)

@@ -19,12 +19,16 @@ def rows():
          "profile": 0.026},
         {**base, "family": "dt", "mesh_size": 0.05, "dt": 0.01, "completed": 0,
          "segment_normal": float("nan"), "profile": float("nan")},
+        {**base, "family": "bdf2", "mesh_size": 0.05, "dt": 0.002, "segment_normal": 0.02,
+         "profile": 0.011, "segment_normal_away": 0.017, "profile_away": 0.008,
+         "transition": 0.019},
     ]
 
 
 @pytest.fixture
 def stored(tmp_path):
-    known = build(load_scene("discharge"), rows(), "a test study", lambda r, m: r[m])
+    known = build(load_scene("discharge"), rows(), "a test study",
+                  lambda r, m: r.get(m, float("nan")))
     (tmp_path / "discharge.json").write_text(json.dumps(known))
     return tmp_path
 
@@ -49,6 +53,17 @@ def test_a_studied_run_states_the_studys_errors(stored):
                   stored) is None
     assert lookup(load_scene("discharge", ["material.E=6e7"]), stored) is None
     assert lookup(load_scene("fill"), stored) is None
+
+
+def test_each_time_scheme_states_its_own_temporal_error(stored):
+    """The scheme is a study knob: a BDF2 run states the BDF2 line's temporal error (with
+    the transition's segments apart), a backward Euler run backward Euler's."""
+    second = lookup(load_scene("discharge", ["time.scheme=bdf2"]), stored)
+    assert second["temporal"]["segment_normal"] == 0.02
+    assert second["temporal"]["transition"] == 0.019
+    assert second["spatial"]["segment_normal"] == 0.13  # the mesh's, at the study's scheme
+    first = lookup(load_scene("discharge"), stored)
+    assert first["temporal"]["segment_normal"] == 0.068 and "transition" not in first["temporal"]
 
 
 def test_the_shipped_study_is_of_the_shipped_discharge():

@@ -54,8 +54,8 @@ def estimated_totals(rows: list[dict]) -> list[dict]:
     out = []
     for r in rows:
         if (r["family"] not in ("h", "P1", "dt", "bdf2") or not r["completed"]
-                or not (base_h and base_dt)):
-            continue
+                or not (base_h and base_dt) or r["reference"]):
+            continue  # (a family's reference is measured against itself: error unknown)
         other = base_dt if r["family"] in ("h", "P1") else base_h
         totals = {m: best(r, m) + best(other, m) for m in SUMMARY}
         out.append({**r, **{f"total_{m}": v for m, v in totals.items()}})
