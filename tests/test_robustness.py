@@ -192,3 +192,34 @@ def test_fill_with_p1_velocities(shared_dir, comm):
     stations = wall_rows(result, "bin_wall", scene.time.t_end)
     assert janssen_band_error(scene, stations) < 0.10
     assert result.summary["equilibrium_error"] < 1e-6
+
+
+def prandtl_bearing_factor(phi_degrees):
+    """Prandtl's N_c = (exp(pi tan phi) tan^2(45 deg + phi / 2) - 1) cot phi."""
+    phi = math.radians(phi_degrees)
+    n_q = math.exp(math.pi * math.tan(phi)) * math.tan(math.pi / 4 + phi / 2) ** 2
+    return (n_q - 1) / math.tan(phi)
+
+
+def test_strip_footing_reaches_prandtls_limit_load(shared_dir, comm):
+    """A smooth rigid strip footing pressed into a weightless c-phi layer. With associated
+    flow the load plateaus at Prandtl's q = c N_c (30.14 at phi = 30 deg), approached from
+    above at first order as the mesh is refined: +9.7% and +7.0% at h = 0.25 and 0.18
+    (order 0.99; benchmarks/footing_limit_load.py on graded meshes: +3.9%, +2.8% at 0.1,
+    0.07). With psi = 0 the load is far lower at the same settlement and has no plateau
+    (docs/perturbation-growth.md, the quasi-static scene)."""
+    errors, loads = [], {}
+    for psi, size in ((30.0, 0.25), (30.0, 0.18), (0.0, 0.25)):
+        scene, result = run(shared_dir, comm, SCENES / "strip_footing.toml",
+                            [f"material.psi={psi}", f"mesh.size={size}"], f"footing-{psi}-{size}")
+        q = {t: reactions(result, t)["footing"]["F_normal"] / 0.5 / scene.material.c
+             for t in (2.0, 3.0, 4.0)}
+        loads[psi, size] = q
+        if psi > 0:
+            assert q[4.0] == pytest.approx(q[3.0], rel=3e-3)  # on the plateau
+            errors.append(q[4.0] / prandtl_bearing_factor(scene.material.phi) - 1)
+    assert 0 < errors[1] < errors[0] < 0.11
+    order = math.log(errors[0] / errors[1]) / math.log(0.25 / 0.18)
+    assert 0.6 < order < 1.5
+    for t in (2.0, 3.0, 4.0):
+        assert loads[0.0, 0.25][t] < 0.8 * loads[30.0, 0.25][t]

@@ -12,7 +12,7 @@ FAST = ["fill E=5e5", "fill E=5e10", "fill nu=0.499", "fill nu=0.49 P1",
         "fill phi=0 (Tresca, c=1e4)", "fill phi=45", "fill psi=phi",
         "discharge c=1e5 (an arch)", "discharge viscosity=0", "discharge mu_w=0",
         "discharge outlet=0.05", "discharge mesh_size=0.1", "discharge P1",
-        "discharge dt=0.05 (CFL 1)"]
+        "discharge dt=0.05 (CFL 1)", "discharge mu_i"]
 
 
 @pytest.fixture(scope="module")
@@ -48,6 +48,16 @@ def test_inviscid_flow_opens_fast_and_stays_below_beverloos_scale(results):
     1e3 Pa s, which damps the opening), and it stays below that scale."""
     inviscid = results["discharge viscosity=0"]
     assert 0.3 < inviscid.checks["final_rate"] < 1.0
+
+
+def test_the_mu_i_law_opens_like_the_inviscid_flow(results):
+    """mu(I) at material.viscosity = 0 (docs/mu-i.md; its floor rho d sqrt(g d), the
+    dynamic step viscosity on the step's change of velocity): the gate opening is
+    inertia's, 0.1 s after it the rate is that of viscosity 0 (the atlas: 0.68 of
+    rho B sqrt(g B) both), far above the paper's 1e3 Pa s (0.04-0.09)."""
+    mu_i, inviscid = results["discharge mu_i"], results["discharge viscosity=0"]
+    assert 0.3 < mu_i.checks["final_rate"] < 1.0
+    assert mu_i.checks["final_rate"] == pytest.approx(inviscid.checks["final_rate"], rel=0.1)
 
 
 TWO_RANKS = ["fill E=5e5", "discharge mesh_size=0.1"]

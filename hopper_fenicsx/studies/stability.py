@@ -111,13 +111,36 @@ def _cases() -> list[Case]:
     add("discharge rho x100", "discharge", "material.rho=1.6e5", group="loads")
     add("discharge gravity x10", "discharge", "loading.gravity=98.1", group="loads")
     add("discharge P1", "discharge", "solver.degree=1", group="degree")
+    # The mu(I) rate law (docs/mu-i.md) at its extremes, at viscosity 0 (its floor then
+    # rho d sqrt(g d), the law itself) unless the case is about the floor.
+    mu_i = ("material.viscous=mu_i", "material.viscosity=0")
+    law = "material.viscous_parameters."
+    add("discharge mu_i", "discharge", *mu_i, group="mu(I)")
+    # mu_s = sin(30 deg) = 0.5: an excess mu_2 - mu_s of 0.01 and of 1
+    add("discharge mu_i mu_2-mu_s=0.01", "discharge", *mu_i, f"{law}mu_2=0.51", group="mu(I)")
+    add("discharge mu_i mu_2-mu_s=1", "discharge", *mu_i, f"{law}mu_2=1.5", group="mu(I)")
+    for I_0 in ("1e-3", "10"):
+        add(f"discharge mu_i I_0={I_0}", "discharge", *mu_i, f"{law}I_0={I_0}",
+            group="mu(I)")
+    for d, size in (("0.1mm", "1e-4"), ("10mm", "1e-2")):
+        add(f"discharge mu_i d={d}", "discharge", *mu_i, f"{law}grain_size={size}",
+            group="mu(I)")
+    add("discharge mu_i creep (floor 1e5)", "discharge", "material.viscous=mu_i",
+        "material.viscosity=1e5", group="mu(I)",
+        expect="a dense slow creep: the floor 1e5 Pa s, far above the law's excess")
+    add("discharge mu_i outlet=0.05", "discharge", *mu_i, "geometry.outlet_width=0.05",
+        group="mu(I)")
+    add("discharge mu_i outlet=0.05 d=10mm", "discharge", *mu_i,
+        "geometry.outlet_width=0.05", f"{law}grain_size=1e-2", group="mu(I)",
+        expect="an outlet of 5 grains (the arching limit of real grains): the continuum "
+               "has no arch without cohesion")
     return out
 
 
 CASES = _cases()
 QUICK = [c for c in CASES if c.name in ("fill E=5e5", "fill nu=0.499", "discharge c=1e5 (an arch)",
                                         "discharge viscosity=0", "discharge mu_w=1.5",
-                                        "discharge mesh_size=0.1")]
+                                        "discharge mesh_size=0.1", "discharge mu_i")]
 
 
 @dataclass
