@@ -12,7 +12,9 @@ solver override anywhere in this file), each checked against physics, not only c
 - a surcharge on the fill, applied at once and ramped (an expression in t), against Janssen
   with a surcharge;
 - the discharge with 2.5, 5 and 10 times the default step;
-- the fill with P1 velocities.
+- the fill with P1 velocities;
+- a rigid strip footing on a weightless c-phi layer: Prandtl's limit load c N_c, approached
+  from above at first order with psi = phi, far lower with psi = 0.
 """
 import math
 from pathlib import Path
