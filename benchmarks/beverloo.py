@@ -11,8 +11,9 @@ plane (`full`) and round (`axisymmetric`), over outlets B = 0.1, 0.14, 0.2 and 0
 mu(I) at half the fill height. The mesh is 0.05 m and refined to B / 8 at the outlet
 (geometry.outlet_refinement = B / 0.4), so every outlet is resolved alike; one more mu(I) run
 at B = 0.2 refines to B / 16 (the rate's mesh error). Each run goes to T_END, and its rate is
-the mean of history.csv's discharge_rate over the window [T_START, T_END]; the drift is the
-relative difference of that window's two halves (a settled flow has none).
+the mean of history.csv's discharge_rate over the window [T_START, T_END] (0.6-1 s; 1.5-2 s
+for round mu(I), which settles more slowly); the drift is the relative difference of that window's two halves (a
+settled flow has none).
 
 Runs are cached under CACHE/runs/ (a finished one is not repeated); prints the table, the
 fitted exponents and C.
@@ -33,7 +34,14 @@ import numpy as np
 
 ROOT = Path(__file__).resolve().parents[1]
 RHO, G = 1600.0, 9.81
-T_START, T_END = 0.6, 1.0
+# The window of the settled rate: the plane flow settles by about 0.6 s and the Newtonian
+# 1000 Pa s one by 0.1 s; the round mu(I) flow still gains 1.3% per 0.1 s at 1 s (an
+# approach time of about 0.4 s), so it runs to 2 s.
+SHORT, LONG = (0.6, 1.0), (1.5, 2.0)
+
+
+def window(run: dict) -> tuple[float, float]:
+    return LONG if (run["model"], run["law"]) == ("axisymmetric", "mu_i") else SHORT
 OUTLETS = (0.1, 0.14, 0.2, 0.28)
 MESH = 0.05
 EXPONENT = {"full": 1.5, "axisymmetric": 2.5}
@@ -53,8 +61,9 @@ def plan() -> list[dict]:
 
 
 def name(run: dict) -> str:
+    tail = "" if window(run) == SHORT else f"-t{window(run)[1]:g}"
     return (f"{run['model']}-{run['law']}-B{run['outlet']:g}-fill{run['fill']:g}"
-            f"-res{run['resolution']}")
+            f"-res{run['resolution']}{tail}")
 
 
 def overrides(run: dict) -> list[str]:
@@ -62,14 +71,18 @@ def overrides(run: dict) -> list[str]:
     return [*LAWS[run["law"]], f"geometry.model={run['model']}",
             f"geometry.outlet_width={run['outlet']}", f"geometry.fill_height={run['fill']}",
             f"geometry.mesh_size={MESH}", f"geometry.outlet_refinement={refinement:.6g}",
-            f"time.t_end={T_END}", f"output.times=[{T_END}]", "output.xdmf=false",
+            f"time.t_end={window(run)[1]}", f"output.times=[{window(run)[1]}]",
+            "output.xdmf=false",
             "output.figures=false"]
 
 
-def execute(cache: Path, run: dict) -> Path:
+def execute(cache: Path, run: dict, skip_running: bool = False) -> Path | None:
     out = cache / "runs" / name(run)
     if (out / "summary.json").exists():
         return out
+    partial = out.with_name(out.name + ".partial")
+    if skip_running and partial.exists() and time.time() - partial.stat().st_mtime < 600:
+        return None  # another job of this study is running it
     out.parent.mkdir(parents=True, exist_ok=True)
     command = [sys.executable, str(ROOT / "run.py"), "discharge", "-o", str(out), "-q"]
     for item in overrides(run):
@@ -82,7 +95,7 @@ def execute(cache: Path, run: dict) -> Path:
     return out
 
 
-def measure(out: Path) -> dict:
+def measure(out: Path, run: dict) -> dict:
     with open(out / "history.csv", newline="") as f:
         rows = [(float(r["time"]), float(r["dt"]), float(r["discharge_rate"]))
                 for r in csv.DictReader(f) if r["discharge_rate"] not in ("", "nan")]
@@ -92,12 +105,13 @@ def measure(out: Path) -> dict:
         mask = (t > a + 1e-9) & (t <= b + 1e-9)
         return float(np.sum(rate[mask] * dt[mask]) / np.sum(dt[mask]))
 
-    middle = 0.5 * (T_START + T_END)
+    start, end = window(run)
+    middle = 0.5 * (start + end)
     summary = json.loads((out / "summary.json").read_text())
-    return {"rate": mean(T_START, T_END),
-            "drift": mean(middle, T_END) / mean(T_START, middle) - 1,
+    return {"rate": mean(start, end), "drift": mean(middle, end) / mean(start, middle) - 1,
             "steps": summary["steps"], "retries": summary["retries"], "dofs": summary["dofs"],
-            "wall_s": float((out / "wall_s.txt").read_text())}
+            "wall_s": float((out / "wall_s.txt").read_text()) if (out / "wall_s.txt").exists()
+            else summary["runtime_s"]}
 
 
 def fit(outlets, rates) -> tuple[float, float]:
@@ -139,7 +153,7 @@ def figure(results: list[tuple[dict, dict]], path: Path) -> None:
         ax.set_title("plane slot" if model == "full" else "round outlet")
         ax.legend(fontsize=8)
         ax.grid(True, which="both", alpha=0.3)
-    fig.suptitle(f"Discharge rate, mean over t = {T_START:g}-{T_END:g} s")
+    fig.suptitle("Settled discharge rate (mean over t = 0.6-1 s; round mu(I): 1.5-2 s)")
     fig.tight_layout()
     fig.savefig(path, dpi=110)
 
@@ -151,15 +165,19 @@ def main() -> None:
     parser.add_argument("--figure", type=Path)
     parser.add_argument("--models", default=",".join(EXPONENT),
                         help="run only these models' runs (the table needs them all)")
+    parser.add_argument("--reverse", action="store_true",
+                        help="last run first (a second job on the same cache)")
     args = parser.parse_args()
     runs = plan()
     todo = [r for r in runs if r["model"] in args.models.split(",")]
+    if args.reverse:
+        todo.reverse()
     with ThreadPoolExecutor(args.jobs) as pool:
-        list(pool.map(lambda r: execute(args.cache, r), todo))
+        list(pool.map(lambda r: execute(args.cache, r, skip_running=True), todo))
     if len(todo) < len(runs):
         return
     outs = [execute(args.cache, r) for r in runs]
-    results = [(r, measure(o)) for r, o in zip(runs, outs)]
+    results = [(r, measure(o, r)) for r, o in zip(runs, outs)]
     print("| model | law | B | fill | outlet h | dofs | steps (retries) | rate | drift | C | wall s |")
     print("|---|---|---|---|---|---|---|---|---|---|---|")
     for r, m in results:
