@@ -131,6 +131,7 @@ def beverloo_c(model: str, outlet: float, rate: float) -> float:
 
 def figure(results: list[tuple[dict, dict]], path: Path) -> None:
     import matplotlib
+    import matplotlib.ticker
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, axes = plt.subplots(1, 2, figsize=(10, 4.2))
@@ -148,6 +149,8 @@ def figure(results: list[tuple[dict, dict]], path: Path) -> None:
                   and r["outlet"] == 0.2 and r["fill"] == 2.0 and r["resolution"] == 8][0]
         ax.loglog(b, anchor * (b / 0.2) ** EXPONENT[model], "k:",
                   label=f"Beverloo's slope {EXPONENT[model]:g}")
+        ax.xaxis.set_minor_formatter(matplotlib.ticker.NullFormatter())
+        ax.set_xticks(OUTLETS, [f"{b:g}" for b in OUTLETS])
         ax.set_xlabel("outlet B (m)" if model == "full" else "outlet diameter D (m)")
         ax.set_ylabel("settled rate (kg/s per m)" if model == "full" else "settled rate (kg/s)")
         ax.set_title("plane slot" if model == "full" else "round outlet")
