@@ -12,7 +12,7 @@ last value and its spread over the plateau (t >= T_PLATEAU).
 
 The meshes are graded by gmsh (a size h over the mechanism, x < 7 m and y > 2.5 m, three
 times h outside), written to CACHE/meshes/ and read through `mesh.file`. The scene is data
-(CACHE/footing.toml); the package code is not changed.
+(CACHE/scenes/footing-hH.toml, never replaced); the package code is not changed.
 
     PYTHONPATH=. OPENBLAS_NUM_THREADS=1 /usr/bin/python3 benchmarks/footing_limit_load.py \\
         --cache /tmp/footing_study [--sizes 0.1,0.07,0.05] [--psi 30,0]
@@ -125,8 +125,14 @@ def run(cache: Path, h: float, psi: float) -> Path:
     mesh.parent.mkdir(parents=True, exist_ok=True)
     if not mesh.exists():
         make_mesh(mesh, h)
-    scene = cache / "footing.toml"
-    scene.write_text(SCENE.replace("MESH", str(mesh)))
+    # A scene per mesh, written once: a file of that name that is not this study's scene
+    # (a user's own) is never replaced.
+    scene, text = cache / "scenes" / f"footing-h{h:g}.toml", SCENE.replace("MESH", str(mesh))
+    if scene.exists() and scene.read_text() != text:
+        raise SystemExit(f"{scene} exists and is not this study's scene: use another --cache")
+    if not scene.exists():
+        scene.parent.mkdir(parents=True, exist_ok=True)
+        scene.write_text(text)
     start = time.perf_counter()
     subprocess.run([sys.executable, "run.py", str(scene), "-o", str(out),
                     "--set", f"material.psi={psi}"], check=True, stdout=subprocess.DEVNULL)
