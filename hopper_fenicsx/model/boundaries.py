@@ -26,9 +26,38 @@ def _facets(ctx: FormContext, name: str) -> np.ndarray:
     return tags.indices[tags.values == ctx.boundary_ids[name]]
 
 
+def _facet_dim(ctx: FormContext) -> int:
+    return ctx.mesh.topology.dim - 1
+
+
+def _gdim(ctx: FormContext) -> int:
+    """Components of a vector at a node: 2 in a plane or axisymmetric section, 3 in 3-D."""
+    return ctx.mesh.geometry.dim
+
+
 def _boundary_dofs(ctx: FormContext, name: str) -> np.ndarray:
     """Block (node) indices of V on the named boundary, owned and ghost."""
-    return dolfinx.fem.locate_dofs_topological(ctx.V, 1, _facets(ctx, name))
+    return dolfinx.fem.locate_dofs_topological(ctx.V, _facet_dim(ctx), _facets(ctx, name))
+
+
+def up_the_wall(n: np.ndarray) -> np.ndarray:
+    """Unit tangents pointing up the wall at nodes of unit normal n (N, gdim): the wall
+    frame in which the stations report friction (down-wall friction on the material is
+    negative). Plane: n turned a quarter, pointing up (+x on a horizontal wall). 3-D (z up):
+    the vertical's projection onto the wall, the wall's meridian; +x projected on a
+    horizontal wall."""
+    if n.shape[1] == 2:
+        tangent = np.column_stack([-n[:, 1], n[:, 0]])
+        flip = (tangent[:, 1] < 0) | ((tangent[:, 1] == 0) & (tangent[:, 0] < 0))
+        tangent[flip] *= -1
+        return tangent
+    up = np.zeros_like(n)
+    up[:, 2] = 1.0
+    tangent = up - n[:, 2:3] * n
+    flat = np.linalg.norm(tangent, axis=1) < 1e-8
+    tangent[flat] = np.array([1.0, 0.0, 0.0]) - n[flat, 0:1] * n[flat]
+    norms = np.linalg.norm(tangent, axis=1)
+    return tangent / np.where(norms > 0, norms, 1.0)[:, None]
 
 
 class Boundary:
@@ -154,7 +183,7 @@ class SlipWall(Boundary):
         ds = ctx.ds(name, weighted=False)
         comm = ctx.mesh.comm
         length = comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(1.0 * ds)))
-        owned = ctx.mesh.topology.index_map(1).size_local
+        owned = ctx.mesh.topology.index_map(_facet_dim(ctx)).size_local
         count = comm.allreduce(int(np.sum(_facets(ctx, name) < owned)))
         self.facet_size = length / count
         self.length = length
@@ -178,15 +207,15 @@ class SlipWall(Boundary):
         w = ctx.w
         num = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(ufl.dot(ctx.normal, w) * ds))
         den = dolfinx.fem.petsc.assemble_vector(
-            dolfinx.fem.form(ufl.dot(ufl.as_vector([1.0, 1.0]), w) * ds))
+            dolfinx.fem.form(ufl.dot(ufl.as_vector([1.0] * _gdim(ctx)), w) * ds))
         for vec in (num, den):
             vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         normal = dolfinx.fem.Function(ctx.V)
-        n_local = ctx.V.dofmap.index_map.size_local * 2
+        n_local = ctx.V.dofmap.index_map.size_local * _gdim(ctx)
         values = np.zeros(n_local)
         on_wall = np.abs(den.array_r[:n_local]) > 0
         values[on_wall] = num.array_r[:n_local][on_wall] / den.array_r[:n_local][on_wall]
-        values = values.reshape(-1, 2)
+        values = values.reshape(-1, _gdim(ctx))
         norms = np.linalg.norm(values, axis=1)
         values[norms > 0] /= norms[norms > 0, None]
         normal.x.array[:n_local] = values.ravel()
@@ -214,19 +243,17 @@ class SlipWall(Boundary):
 
     # --- nodal values for the wall stations ----------------------------------------------
     def _nodal(self, function):
-        return function.x.array.reshape(-1, 2)[self.nodes]
+        return function.x.array.reshape(-1, _gdim(self.ctx))[self.nodes]
 
     def station_values(self) -> dict:
         """Per owned wall node: coordinates, normal, p_n and wall-frame velocity."""
         n = self._nodal(self.nodal_normal)
-        # Tangent pointing up the wall (down-wall friction on the material is negative).
-        tangent = np.column_stack([-n[:, 1], n[:, 0]])
-        flip = (tangent[:, 1] < 0) | ((tangent[:, 1] == 0) & (tangent[:, 0] < 0))
-        tangent[flip] *= -1
+        tangent = up_the_wall(n)
         gap, v = self._nodal(self.normal_gap), self._nodal(self.ctx.v)
         stiffness = float(self.stiffness.value)
         xyz = self.ctx.V.tabulate_dof_coordinates()[self.nodes]
-        return {"x": xyz[:, 0], "y": xyz[:, 1], "normal": n, "tangent": tangent,
+        heights = {"z": xyz[:, 2]} if n.shape[1] == 3 else {}
+        return {"x": xyz[:, 0], "y": xyz[:, 1], **heights, "normal": n, "tangent": tangent,
                 "p_n": stiffness * np.einsum("ij,ij->i", gap, n),
                 "tau": np.zeros(len(self.nodes)), "slip": np.zeros(len(self.nodes), bool),
                 "v_n": np.einsum("ij,ij->i", v, n), "v_t": np.einsum("ij,ij->i", v, tangent)}
@@ -237,7 +264,7 @@ class SlipWall(Boundary):
         v = self._nodal(self.ctx.v)
         dt = float(self.ctx.dt.value)
         speed = float(self.wall_speed.numpy(t=float(self.ctx.time.value)))
-        values = self.normal_gap.x.array.reshape(-1, 2)
+        values = self.normal_gap.x.array.reshape(-1, _gdim(self.ctx))
         base = self._nodal(self.gap_levels.base)
         gap = np.einsum("ij,ij->i", base, n) + dt * (np.einsum("ij,ij->i", v, n) - speed)
         values[self.nodes] = gap[:, None] * n
@@ -328,7 +355,7 @@ class FrictionWall(SlipWall):
         """At the remembered ties: slip along the predicted trial where the prediction (v
         now holds the elastic predictor) slides, stick elsewhere; `predicted = False`
         resets every tie to stick (the elastic branch) for the predictor itself."""
-        values = self.tie_direction.x.array.reshape(-1, 2)
+        values = self.tie_direction.x.array.reshape(-1, _gdim(self.ctx))
         values[:] = 0.0
         if predicted and self._ties is not None:
             trial, limit = self._nodal_trial()
@@ -376,7 +403,7 @@ class FrictionWall(SlipWall):
     def commit(self):
         """The friction return reads the gap of the step's start, so it goes first."""
         returned, self._slipping = self._nodal_return()
-        values = self.friction_history.x.array.reshape(-1, 2)
+        values = self.friction_history.x.array.reshape(-1, _gdim(self.ctx))
         values[:] = 0.0
         values[self.nodes] = returned
         self.friction_history.x.scatter_forward()
