@@ -322,6 +322,39 @@ def _return_sorted(s1, s2, s3, f, k: _Constants):
     return r1, r2, r3, region
 
 
+def _return_principal(S1, S2, S3, F, k: _Constants):
+    """Sorted return of the active points (f > 0 or, with a cut-off, s1 above it).
+
+    Points with f <= 0 (active through the cut-off only) are kept and marked
+    ELASTIC, for :func:`_clip_at_cutoff` to clip.  Returns (r1, r2, r3, region),
+    new arrays.  Shared with the three-dimensional return (return_map_3d).
+    """
+    if k.cutoff is None:
+        return _return_sorted(S1, S2, S3, F, k)
+    r1, r2, r3 = S1.copy(), S2.copy(), S3.copy()
+    reg = np.zeros(S1.size, dtype=np.int8)
+    mc = np.flatnonzero(F > 0.0)
+    r1[mc], r2[mc], r3[mc], reg[mc] = _return_sorted(S1[mc], S2[mc], S3[mc], F[mc], k)
+    return r1, r2, r3, reg
+
+
+def _clip_at_cutoff(values, reg, k: _Constants):
+    """Clip the three principal-stress arrays `values` at the tension cut-off, in place.
+
+    Marks TENSION_CUTOFF in `reg` where any was clipped.  Returns (clipped, region
+    before the clip): clipped is (M, 3) bool in the order of `values` (the tangent
+    zeroes those rows), or None without a cut-off.
+    """
+    if k.cutoff is None:
+        return None, reg
+    base_region = reg.copy()
+    clipped = np.stack([v > k.cutoff for v in values], axis=1)
+    for v in values:
+        np.minimum(v, k.cutoff, out=v)
+    reg[clipped.any(axis=1)] = TENSION_CUTOFF
+    return clipped, base_region
+
+
 class _Solution(NamedTuple):
     """What the tangent needs besides the stress (on the non-elastic subset)."""
 
@@ -384,27 +417,13 @@ def _solve(trial: np.ndarray, mat: MohrCoulomb):
     F = f[idx]
     hi = Z >= P
     lo = Z < Q
-    if k.cutoff is None:
-        r1, r2, r3, reg = _return_sorted(S1, S2, S3, F, k)
-    else:
-        r1, r2, r3 = S1.copy(), S2.copy(), S3.copy()
-        reg = np.zeros(idx.size, dtype=np.int8)
-        mc = np.flatnonzero(F > 0.0)
-        r1[mc], r2[mc], r3[mc], reg[mc] = _return_sorted(S1[mc], S2[mc], S3[mc], F[mc], k)
+    r1, r2, r3, reg = _return_principal(S1, S2, S3, F, k)
     # Back from sorted to (p, q, z) order; ties are harmless because the
     # return gives equal values for equal trial values.
     sp = np.where(hi, r2, r1)
     sq = np.where(lo, r2, r3)
     sz = np.where(hi, r1, np.where(lo, r3, r2))
-    clipped = None
-    base_region = reg
-    if k.cutoff is not None:
-        base_region = reg.copy()
-        clipped = np.stack([sp > k.cutoff, sq > k.cutoff, sz > k.cutoff], axis=1)
-        np.minimum(sp, k.cutoff, out=sp)
-        np.minimum(sq, k.cutoff, out=sq)
-        np.minimum(sz, k.cutoff, out=sz)
-        reg[clipped.any(axis=1)] = TENSION_CUTOFF
+    clipped, base_region = _clip_at_cutoff((sp, sq, sz), reg, k)
 
     # Rebuild the in-plane block with the trial eigenvectors:
     # sigma = m I + r [[cos 2t, sin 2t], [sin 2t, -cos 2t]], where
