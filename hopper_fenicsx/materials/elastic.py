@@ -38,24 +38,35 @@ def check_elastic(E, nu) -> tuple[float, float]:
     return E, nu
 
 
-def elastic_stiffness(E: float, nu: float) -> np.ndarray:
-    """(4, 4) isotropic stiffness D with ``stress = strain @ D.T``.
+def _check_components(components) -> int:
+    if components not in (4, 6):
+        raise ValueError(f"components must be 4 [xx, yy, zz, xy] or 6 [xx, yy, zz, xy, yz, xz], "
+                         f"got {components!r}")
+    return components
 
-    Acts on ``[exx, eyy, ezz, exy]`` with tensor shear, hence ``D[3, 3] = 2G``.
+
+def elastic_stiffness(E: float, nu: float, components: int = 4) -> np.ndarray:
+    """(n, n) isotropic stiffness D with ``stress = strain @ D.T``, n = `components`.
+
+    Acts on ``[exx, eyy, ezz, exy]`` (4, plane and axisymmetric) or
+    ``[exx, eyy, ezz, exy, eyz, exz]`` (6, three-dimensional), tensor shear, hence
+    ``D[k, k] = 2G`` on the shears.
     """
+    n = _check_components(components)
     lam, G = lame_parameters(E, nu)
-    D = np.zeros((4, 4))
+    D = np.zeros((n, n))
     D[:3, :3] = lam
-    D[[0, 1, 2, 3], [0, 1, 2, 3]] += 2.0 * G
+    D[range(n), range(n)] += 2.0 * G
     return D
 
 
-def elastic_compliance(E: float, nu: float) -> np.ndarray:
-    """(4, 4) inverse of :func:`elastic_stiffness`: ``strain = stress @ C.T``."""
-    C = np.full((4, 4), 0.0)
+def elastic_compliance(E: float, nu: float, components: int = 4) -> np.ndarray:
+    """(n, n) inverse of :func:`elastic_stiffness`: ``strain = stress @ C.T``."""
+    n = _check_components(components)
+    C = np.full((n, n), 0.0)
     C[:3, :3] = -nu / E
     C[[0, 1, 2], [0, 1, 2]] = 1.0 / E
-    C[3, 3] = (1.0 + nu) / E  # 1 / (2G), tensor shear
+    C[range(3, n), range(3, n)] = (1.0 + nu) / E  # 1 / (2G), tensor shear
     return C
 
 
