@@ -151,7 +151,8 @@ class MohrCoulomb:
 class ReturnResult(NamedTuple):
     """Outcome of a return map at N points.
 
-    stress : (N, 4) returned stress.
+    stress : (N, 4) returned stress ((N, 6), and so the plastic strain, from
+        return_map_3d).
     yielded : (N,) bool, True where the trial stress was not admissible.
     plastic_strain : (N, 4) plastic strain increment ``D^-1 (trial - stress)``
         (tensor shear).
