@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from hopper_fenicsx.materials.kinematics import jaumann_update
+from hopper_fenicsx.materials.kinematics import jaumann_update, jaumann_update_3d
 
 
 def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convection,
@@ -21,7 +21,10 @@ def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convecti
     work (pruning), or with prune=False does it and weighs it by `weight` = 0.
     """
     transported = convection.apply(history) if convection.active else history
-    transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
+    if transported.shape[-1] == 6:  # a 3-D history, [xx, yy, zz, xy, yz, xz]
+        transported = jaumann_update_3d(transported, grad_v_n.reshape(-1, 3, 3), dt)
+    else:
+        transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
     if weight == 1.0:
         return transported
     return history + weight * (transported - history)

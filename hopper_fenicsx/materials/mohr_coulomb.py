@@ -8,15 +8,35 @@ is assembled (the step's start in the frozen mode): `consistent` (the return map
 derivative) or `elastic`."""
 from __future__ import annotations
 
+from typing import NamedTuple
+
 import numpy as np
 
 from hopper_fenicsx.materials import return_map as point_maths
+from hopper_fenicsx.materials import return_map_3d
 from hopper_fenicsx.materials.elastic import (
     elastic_stiffness,
     hooke_increment,
     lame_parameters,
 )
 from hopper_fenicsx.materials.history import StressHistory
+
+
+class _PointMaths(NamedTuple):
+    """The return map's functions for one layout of the stress state."""
+    return_map: object
+    consistent_tangent: object
+    yield_function: object
+
+
+# By the history's values per point: [xx, yy, zz, xy] of a plane or axisymmetric section,
+# [xx, yy, zz, xy, yz, xz] in 3-D (both tensor shear; the region codes are shared).
+POINT_MATHS = {
+    4: _PointMaths(point_maths.return_map, point_maths.consistent_tangent,
+                   point_maths.yield_function),
+    6: _PointMaths(return_map_3d.return_map_3d, return_map_3d.consistent_tangent_3d,
+                   return_map_3d.yield_function_3d),
+}
 
 
 class MohrCoulombMaterial(StressHistory):
@@ -48,14 +68,15 @@ class MohrCoulombMaterial(StressHistory):
         super().__init__(ctx, convection, transport_weight)
         self.spec, self.tangent_kind = spec, tangent
         self.floor = self.TANGENT_FLOOR if apex_floor else 0.0
-        self.maths = point_maths
+        self.components = ctx.Q.dofmap.index_map_bs  # 4, or 6 in 3-D
+        self.maths = POINT_MATHS[self.components]
         self.point_material = point_maths.MohrCoulomb(
             E=spec.E, nu=spec.nu, phi=spec.phi, psi=spec.psi, c=spec.c,
             tension_cutoff=spec.tension_cutoff_or_none)
-        self.D = elastic_stiffness(spec.E, spec.nu)
+        self.D = elastic_stiffness(spec.E, spec.nu, components=self.components)
         self.lmbda, self.shear_modulus = lame_parameters(spec.E, spec.nu)
         self.trial = ctx.function(ctx.Q, "stress")  # of the current iterate
-        self.tangent = ctx.function(ctx.point_space(16))
+        self.tangent = ctx.function(ctx.point_space(self.components ** 2))
         scalar = ctx.point_space(1)
         self.apex = ctx.function(scalar, "apex")  # 1 where the tangent is 0
         self.plastic_strain = ctx.function(scalar, "equivalent_plastic_strain")
@@ -73,7 +94,8 @@ class MohrCoulombMaterial(StressHistory):
         floor at the apex points (see TANGENT_FLOOR); the exact Jacobian's action never.
         """
         import ufl
-        C = ufl.as_matrix([[self.tangent[4 * i + j] for j in range(4)] for i in range(4)])
+        n = self.components
+        C = ufl.as_matrix([[self.tangent[n * i + j] for j in range(n)] for i in range(n)])
         increment = ctx.dt * ctx.strain_vector(trial)
         d_stress = C * increment
         if preconditioner and self.floor > 0:
@@ -93,13 +115,13 @@ class MohrCoulombMaterial(StressHistory):
     def update_tangent(self):
         trial = self._trial_stress()
         if self.tangent_kind == "elastic":
-            C = np.broadcast_to(self.D, (trial.shape[0], 4, 4))
+            C = np.broadcast_to(self.D, (trial.shape[0], *self.D.shape))
             self.apex.x.array[:] = 0.0
         else:
             C = self.maths.consistent_tangent(trial, self.point_material)
             region = self.maths.return_map(trial, self.point_material).region
-            self.apex.x.array[:] = (region == self.maths.APEX).astype(float)
-        self.values(self.tangent)[:] = C.reshape(-1, 16)
+            self.apex.x.array[:] = (region == point_maths.APEX).astype(float)
+        self.values(self.tangent)[:] = C.reshape(-1, self.components ** 2)
 
     def commit(self):
         self.update()
