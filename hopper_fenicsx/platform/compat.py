@@ -134,8 +134,9 @@ def petsc_vec(function):
     return function.x.petsc_vec
 
 
-def read_msh(path: str, comm):
-    """(mesh, cell_tags, facet_tags) of a 2-D gmsh file, read on rank 0 and distributed.
+def read_msh(path: str, comm, gdim: int = 2):
+    """(mesh, cell_tags, facet_tags) of a gmsh file of dimension `gdim` (2, or 3 for the
+    tetrahedra of mesh.geometry_3d), read on rank 0 and distributed.
 
     dolfinx 0.5.2's read_from_msh is broken (it returns an undefined name), so both
     versions go through model_to_mesh.
@@ -152,7 +153,7 @@ def read_msh(path: str, comm):
         dolfinx.mesh.GhostMode.shared_facet)}
     try:
         mesh, cell_tags, facet_tags = dolfinx.io.gmshio.model_to_mesh(
-            gmsh.model, comm, 0, gdim=2, **options)[:3]
+            gmsh.model, comm, 0, gdim=gdim, **options)[:3]
     finally:
         if comm.rank == 0:
             gmsh.finalize()
