@@ -128,13 +128,20 @@ def _check_script_extent(script: Path, field_name: str) -> None:
                          f"{MAX_CELLS:.0e} cells")
 
 
+def mesh_dimension(names: dict) -> int:
+    """The cells' dimension of a mesh file from its physical groups: 3 where it has a volume
+    group, else 2 (a plane file is plane whether or not it names its surface)."""
+    return 3 if any(dim == 3 for dim, _ in names.values()) else 2
+
+
 def check_mesh_names(scene, mesh_file: Path) -> dict:
     """Physical name -> facet tag for every boundary the scene names; SceneError if absent."""
     names = physical_names(mesh_file)
+    facet_dim = mesh_dimension(names) - 1
     ids = {}
     for name in scene.boundaries:
-        if name not in names or names[name][0] != 1:
-            lines = sorted(n for n, (dim, _) in names.items() if dim == 1)
+        if name not in names or names[name][0] != facet_dim:
+            lines = sorted(n for n, (dim, _) in names.items() if dim == facet_dim)
             raise SceneError(f"boundaries.{name}",
                              f"the mesh {mesh_file.name} has no boundary named '{name}' "
                              f"(it has: {', '.join(lines) or 'none'})")
@@ -161,7 +168,8 @@ def read(scene, comm=MPI.COMM_WORLD, mesh_file: Path | None = None, mesh=None) -
     mesh_file = Path(mesh_file)
     boundary_ids = check_mesh_names(scene, mesh_file)
     if mesh is None:
-        mesh = compat.read_msh(mesh_file, comm)[::2]
+        gdim = mesh_dimension(physical_names(mesh_file))
+        mesh = compat.read_msh(mesh_file, comm, gdim=gdim)[::2]
     if made:  # read by every rank: the temporary folder this made goes
         comm.Barrier()
         if comm.rank == 0:
@@ -174,7 +182,8 @@ def read(scene, comm=MPI.COMM_WORLD, mesh_file: Path | None = None, mesh=None) -
         if lowest < -1e-9 * span:
             raise SceneError("geometry.model", "an axisymmetric section lies at x = r >= 0 "
                              f"(x is the radius); the mesh reaches x = {lowest:g}")
-    domain.topology.create_connectivity(1, 2)
+    tdim = domain.topology.dim
+    domain.topology.create_connectivity(tdim - 1, tdim)
     return SceneMesh(mesh_file, boundary_ids, domain, facet_tags)
 
 

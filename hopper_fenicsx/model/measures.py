@@ -31,11 +31,33 @@ class Reaction(typing.NamedTuple):
     F_tangential: float  # along t, which points up the boundary (along +x where it is level)
 
 
+class Reaction3D(typing.NamedTuple):
+    """Reaction of a 3-D scene (N; z is up): the components, then -F.n and F.t with t the
+    boundary's meridian, pointing up it (the stations' tangent, boundaries.up_the_wall)."""
+    Fx: float
+    Fy: float
+    Fz: float
+    F_normal: float
+    F_tangential: float
+
+
 def boundary_tangent(n):
-    """The unit tangent (-n_y, n_x) of the outward normal n, turned to point up the boundary
-    (along +x where it is level): the wall stations' tangent (SlipWall.station_values)."""
-    up = ufl.conditional(ufl.gt(abs(n[0]), 1e-12), ufl.sign(n[0]), -ufl.sign(n[1]))
-    return up * ufl.as_vector([-n[1], n[0]])
+    """The unit tangent pointing up the boundary at outward normal n: the wall stations'
+    (boundaries.up_the_wall). Plane: (-n_y, n_x) turned up (along +x where it is level);
+    3-D: the vertical's projection onto the boundary (+x's where it is level)."""
+    if n.ufl_shape[0] == 2:
+        up = ufl.conditional(ufl.gt(abs(n[0]), 1e-12), ufl.sign(n[0]), -ufl.sign(n[1]))
+        return up * ufl.as_vector([-n[1], n[0]])
+    e_z, e_x = ufl.as_vector([0.0, 0.0, 1.0]), ufl.as_vector([1.0, 0.0, 0.0])
+    meridian = e_z - n[2] * n
+    level = e_x - n[0] * n
+    steep = ufl.gt(ufl.dot(meridian, meridian), 1e-16)
+    t = ufl.conditional(steep, meridian, level)
+    return t / ufl.sqrt(ufl.dot(t, t))
+
+
+def _unit_vectors(gdim: int) -> list:
+    return [ufl.as_vector([1.0 if i == k else 0.0 for i in range(gdim)]) for k in range(gdim)]
 
 
 
@@ -53,7 +75,7 @@ class Measures:
         """The fill's weight per metre depth at the current gravity (N/m; N of the whole
         silo if axisymmetric)."""
         p = self.problem
-        g = -float(p.ctx.gravity.value[1])
+        g = -float(p.ctx.gravity.value[-1])  # gravity is along -y, in 3-D -z
         return p.ctx.around * p.assemble_total(p.scene.material.rho * g * p.ctx.dx)
 
     def _total(self, form) -> float:
@@ -98,19 +120,21 @@ class Measures:
             # The residual's own terms, at the committed step: e_y for the test function,
             # v^n for the iterate, v^(n-1) for v^n.
             ctx = p.ctx
-            e_y = dolfinx.fem.Constant(p.mesh, PETSc.ScalarType((0.0, 1.0)))
+            up = np.zeros(p.mesh.geometry.dim)
+            up[-1] = 1.0  # e_y in a section, e_z in 3-D
+            e_y = dolfinx.fem.Constant(p.mesh, up.astype(PETSc.ScalarType))
             terms = p.terms["inertia"] + p.terms["momentum_convection"]
             self._momentum_form = dolfinx.fem.form(ufl.replace(terms, {
                 ctx.w: e_y, ctx.v: p.v_n, ctx.v_base: p._v_before,
                 ctx.inverse_dt: 1.0 / p._momentum_dt}))
         return self._total(self._momentum_form)
 
-    @staticmethod
-    def _assembled_rows(form) -> np.ndarray:
-        """The owned nodes' rows (one per node, [x, y]) of an assembled linear form."""
+    def _assembled_rows(self, form) -> np.ndarray:
+        """The owned nodes' rows (one per node, [x, y] or [x, y, z]) of an assembled linear
+        form."""
         vec = dolfinx.fem.petsc.assemble_vector(form)
         vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        rows = vec.array_r.reshape(-1, 2).copy()
+        rows = vec.array_r.reshape(-1, self.problem.mesh.geometry.dim).copy()
         vec.destroy()
         return rows
 
@@ -138,7 +162,7 @@ class Measures:
                 parts.append(("free",))
             else:
                 traction = boundary.traction()
-                directions = (ufl.as_vector([1.0, 0.0]), ufl.as_vector([0.0, 1.0]), -n, t)
+                directions = (*_unit_vectors(ctx.mesh.geometry.dim), -n, t)
                 parts.append(("traction", [dolfinx.fem.form(ufl.dot(traction, d) * ds)
                                            for d in directions]))
         return parts
@@ -149,7 +173,8 @@ class Measures:
         p = self.problem
         if self._reaction_parts is None:
             self._reaction_parts = self._build_reaction_parts()
-        local = np.zeros((len(p.boundaries), 4))
+        gdim = p.mesh.geometry.dim
+        local = np.zeros((len(p.boundaries), gdim + 2))
         rows = None
         for i, part in enumerate(self._reaction_parts):
             if part[0] == "traction":
@@ -163,11 +188,13 @@ class Measures:
                 local[i] = [*force.sum(axis=0), -np.sum(force * normals),
                             np.sum(force * tangents)]
         total = p.ctx.around * p.comm.allreduce(local, op=MPI.SUM)
-        return {b.name: Reaction(*map(float, total[i])) for i, b in enumerate(p.boundaries)}
+        kind = Reaction if gdim == 2 else Reaction3D
+        return {b.name: kind(*map(float, total[i])) for i, b in enumerate(p.boundaries)}
 
     def vertical_reactions(self) -> dict:
         """Vertical force (N/m, up positive) that each boundary exerts on the fill."""
-        return {name: reaction.Fy for name, reaction in self.reactions().items()}
+        return {name: reaction[self.problem.mesh.geometry.dim - 1]
+                for name, reaction in self.reactions().items()}
 
 
 class WallStations:

@@ -52,7 +52,8 @@ class Problem:
 
         degree = scene.solver.degree
         V = compat.vector_space(self.mesh, degree)
-        Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
+        Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree),
+                                    forms.stress_components(self.mesh.geometry.dim))
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
         # The last step's base velocity and dt_eff (backward Euler: v^(n-1) and dt), kept by
@@ -80,7 +81,8 @@ class Problem:
             dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(scene.time.dt)),
             inverse_dt=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(1 / scene.time.dt)),
             time=dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0)),
-            gravity=dolfinx.fem.Constant(self.mesh, np.zeros(2, dtype=PETSc.ScalarType)),
+            gravity=dolfinx.fem.Constant(self.mesh, np.zeros(self.mesh.geometry.dim,
+                                                             dtype=PETSc.ScalarType)),
             E=scene.material.E, v_predicted=self.v_predicted,
             axisymmetric=scene.geometry.axisymmetric,
             v_base=self._velocity_levels.base, stress_base=self._stress_levels.base)
@@ -147,7 +149,8 @@ class Problem:
         for level in self.levels:
             level.begin(weights)
         loading = self.scene.loading
-        self.ctx.gravity.value[:] = (0.0, -loading.gravity_at(t))
+        self.ctx.gravity.value[:] = 0.0
+        self.ctx.gravity.value[-1] = -loading.gravity_at(t)  # along -y in a section, -z in 3-D
         # Quasi-static: the velocity is the response to the load's rate, so the step's
         # predictor is v^n scaled by this step's gravity rate over the last one's: v^n while
         # it ramps, zero in the first step after the ramp (the response stops with the load),

@@ -521,7 +521,7 @@ class StepSolver:
         residual = self.b.duplicate()
         self._residual(self.snes, self.x, residual)
         owned = p.ctx.V.dofmap.index_map.size_local
-        nodal = residual.array_r.reshape(-1, 2)[:owned]
+        nodal = residual.array_r.reshape(-1, p.mesh.geometry.dim)[:owned]
         squared = np.einsum("ij,ij->i", nodal, nodal)
         residual.destroy()
         return residual_by_region(p, squared)
