@@ -27,7 +27,7 @@ RATE_LAWS = {
 
 class FormContext(Protocol):
     """What a material may use of the forms (model.forms.FormContext implements it)."""
-    Q: object  # the stress history's quadrature space (4 values per point)
+    Q: object  # the stress history's quadrature space (4 values a point; 6 in 3-D)
     v: object  # the unknown velocity
     v_n: object  # the committed velocity
     stress_n: object  # the committed stress history
@@ -79,7 +79,7 @@ class RateLaw(Protocol):
     @staticmethod
     def check(spec) -> None: """Raise SceneError naming the field out of range."""
     def __init__(self, spec, unit: bool = False): """`unit`: at coefficient 1 (prune=False)."""
-    def stress(self, ctx, v): """Its stress of the velocity v, a UFL 4-vector."""
+    def stress(self, ctx, v): """Its stress of v, a UFL state vector (4; 6 in 3-D)."""
 
 
 def _resolve(entry):

@@ -2,7 +2,9 @@
 
 Sign and storage conventions (shared with `materials/`):
 - tension positive; a stress state is stored per quadrature point as the 4-vector
-  [xx, yy, zz, xy] (plane strain: zz is a real component of the state);
+  [xx, yy, zz, xy] (plane strain: zz is a real component of the state), or on a 3-D mesh
+  as the six-vector [xx, yy, zz, xy, yz, xz] whose first four entries mean the same
+  (tensor shear throughout; `stress_components`, docs/three-d.md);
 - the unknown is the velocity v; over a step dt the strain increment is dt * sym grad v
   (dt: the scheme's step length dt_eff, and "v^n", "s^n": its base, model.time_scheme);
 - an axisymmetric scene (geometry.model = "axisymmetric") reads x as the radius r and y as
@@ -49,29 +51,54 @@ def facet_quadrature_metadata(velocity_degree: int) -> dict:
     return {"quadrature_rule": "GLL", "quadrature_degree": 2 * velocity_degree - 1}
 
 
+def stress_components(gdim: int) -> int:
+    """Values per stress point on a mesh of geometric dimension `gdim`: 4 in a plane or
+    axisymmetric section, 6 in 3-D."""
+    if gdim not in (2, 3):
+        raise ValueError(f"a stress state has no layout in {gdim} dimensions")
+    return 4 if gdim == 2 else 6
+
+
+# The (i, j) of the shear entries of a 3-D state after its normal ones: xy, yz, xz.
+SHEAR_3D = ((0, 1), (1, 2), (0, 2))
+
+
 def as_tensor2(s):
     """The in-plane 2x2 tensor of a stress 4-vector [xx, yy, zz, xy]."""
     return ufl.as_tensor([[s[0], s[3]], [s[3], s[1]]])
 
 
+def as_tensor(s):
+    """The tensor a state acts on grad w with: the in-plane 2x2 one of a 4-vector (zz is the
+    out-of-plane or hoop component), the 3x3 one of a six-vector."""
+    if s.ufl_shape[0] == 4:
+        return as_tensor2(s)
+    return ufl.as_tensor([[s[0], s[3], s[5]], [s[3], s[1], s[4]], [s[5], s[4], s[2]]])
+
+
 def strain_vector(v, radius=None):
-    """sym grad v as the 4-vector [xx, yy, zz, xy] (tensor shear): zz = 0 in plane strain,
-    the hoop strain v_r / r given the `radius` of an axisymmetric section."""
+    """sym grad v as the state vector of its dimension (tensor shear). In 2-D the 4-vector
+    [xx, yy, zz, xy]: zz = 0 in plane strain, the hoop strain v_r / r given the `radius` of
+    an axisymmetric section; in 3-D [xx, yy, zz, xy, yz, xz]."""
     e = ufl.sym(ufl.grad(v))
+    if v.ufl_shape[0] == 3:
+        if radius is not None:
+            raise ValueError("an axisymmetric section is two-dimensional")
+        return ufl.as_vector([e[i, i] for i in range(3)] + [e[i, j] for i, j in SHEAR_3D])
     return ufl.as_vector([e[0, 0], e[1, 1], 0.0 if radius is None else v[0] / radius, e[0, 1]])
 
 
 def stress_power(s, w, radius=None):
-    """The virtual power density s : d(w) of a stress 4-vector: the in-plane part, plus the
-    hoop stress times the hoop strain w_r / r in an axisymmetric section."""
-    power = ufl.inner(as_tensor2(s), ufl.grad(w))
+    """The virtual power density s : d(w) of a state vector: the tensor part, plus the hoop
+    stress times the hoop strain w_r / r in an axisymmetric section."""
+    power = ufl.inner(as_tensor(s), ufl.grad(w))
     return power if radius is None else power + s[2] * w[0] / radius
 
 
 def gradient_product(a, w, radius=None):
-    """grad a : grad w of the dashpots and the continuation viscosity, with the hoop part
-    a_r w_r / r^2 of the vector gradient in an axisymmetric section (so that it resists a
-    radial motion as it does any other)."""
+    """grad a : grad w of the dashpots and the continuation viscosity (any dimension), with
+    the hoop part a_r w_r / r^2 of the vector gradient in an axisymmetric section (so that
+    it resists a radial motion as it does any other)."""
     product = ufl.inner(ufl.grad(a), ufl.grad(w))
     return product if radius is None else product + a[0] * w[0] / radius ** 2
 
@@ -84,7 +111,7 @@ class FormContext:
     boundary_ids: dict  # physical name -> facet tag
     velocity_degree: int
     V: object  # velocity space
-    Q: object  # stress-history quadrature space (4 values per point)
+    Q: object  # stress-history quadrature space (stress_components values a point)
     v: object  # unknown velocity (the current iterate)
     v_n: object  # committed velocity of the last step
     stress_n: object  # committed stress history
@@ -105,11 +132,20 @@ class FormContext:
     def __post_init__(self):
         self.v_base = self.v_n if self.v_base is None else self.v_base
         self.stress_base = self.stress_n if self.stress_base is None else self.stress_base
+        if self.Q.dofmap.index_map_bs != self.stress_components:
+            raise ValueError(f"Q holds {self.Q.dofmap.index_map_bs} values a point; a state "
+                             f"on this {self.mesh.geometry.dim}-D mesh has "
+                             f"{self.stress_components}")
 
     @property
     def two_levels(self) -> bool:
         """Whether the scheme keeps x^(n-1) besides x^n (BDF2: model.time_scheme)."""
         return self.v_base is not self.v_n
+
+    @property
+    def stress_components(self) -> int:
+        """Values of a stress state: 4 on a 2-D mesh, 6 on a 3-D one."""
+        return stress_components(self.mesh.geometry.dim)
 
     @property
     def w(self):

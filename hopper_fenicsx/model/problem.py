@@ -52,7 +52,8 @@ class Problem:
 
         degree = scene.solver.degree
         V = compat.vector_space(self.mesh, degree)
-        Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree), 4)
+        Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree),
+                                    forms.stress_components(self.mesh.geometry.dim))
         self.v = dolfinx.fem.Function(V, name="velocity")
         self.v_n = dolfinx.fem.Function(V)
         # The last step's base velocity and dt_eff (backward Euler: v^(n-1) and dt), kept by
