@@ -60,11 +60,12 @@ def elastic_compliance(E: float, nu: float) -> np.ndarray:
 
 
 def hooke_increment(strain, lmbda, shear_modulus):
-    """Isotropic Hooke's law on a 4-vector strain increment (UFL)."""
+    """Isotropic Hooke's law on a strain increment state vector (UFL): a 4-vector
+    [xx, yy, zz, xy] or a 3-D six-vector [xx, yy, zz, xy, yz, xz], tensor shear."""
     import ufl  # the forms' side only: the point maths above import without UFL
     volumetric = strain[0] + strain[1] + strain[2]
     return ufl.as_vector([lmbda * volumetric + 2 * shear_modulus * strain[i] for i in range(3)]
-                         + [2 * shear_modulus * strain[3]])
+                         + [2 * shear_modulus * strain[i] for i in range(3, strain.ufl_shape[0])])
 
 
 class ElasticMaterial(StressHistory):
@@ -87,7 +88,7 @@ class ElasticMaterial(StressHistory):
         self._commit_expression = ctx.point_expression(self.stress(ctx))
 
     def stress(self, ctx):
-        """The step's trial stress as a UFL 4-vector of the unknown velocity."""
+        """The step's trial stress as a UFL state vector of the unknown velocity."""
         increment = hooke_increment(ctx.dt * ctx.strain_vector(ctx.v),
                                     self.lmbda, self.shear_modulus)
         return self.start + increment

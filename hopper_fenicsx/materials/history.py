@@ -21,10 +21,30 @@ def start_of_step(history: np.ndarray, grad_v_n: np.ndarray, dt: float, convecti
     work (pruning), or with prune=False does it and weighs it by `weight` = 0.
     """
     transported = convection.apply(history) if convection.active else history
-    transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
+    if history.shape[1] == 6:
+        transported = jaumann_update_3d(transported, grad_v_n.reshape(-1, 3, 3), dt)
+    else:
+        transported = jaumann_update(transported, grad_v_n.reshape(-1, 2, 2), dt)
     if weight == 1.0:
         return transported
     return history + weight * (transported - history)
+
+
+# The (i, j) of a 3-D state's entries [xx, yy, zz, xy, yz, xz] (model.forms' layout).
+_PAIRS_3D = ((0, 0), (1, 1), (2, 2), (0, 1), (1, 2), (0, 2))
+
+
+def jaumann_update_3d(stress, grad_v, dt) -> np.ndarray:
+    """(N, 6) ``s + dt (w s - s w)``, w = (L - L^T) / 2, of (N, 6) states and (N, 3, 3)
+    gradients: kinematics.jaumann_update's forward-Euler rotation for a 3-D state."""
+    s = np.asarray(stress, dtype=float)
+    rows, cols = zip(*_PAIRS_3D)
+    tensor = np.zeros((s.shape[0], 3, 3))
+    tensor[:, rows, cols] = s
+    tensor[:, cols, rows] = s
+    spin = 0.5 * (grad_v - grad_v.transpose(0, 2, 1)) * np.reshape(dt, (-1, 1, 1))
+    rotated = tensor + spin @ tensor - tensor @ spin
+    return rotated[:, rows, cols]
 
 
 class StressHistory:
@@ -43,6 +63,10 @@ class StressHistory:
         self.scalar_space = ctx.point_space(1)
         self._spin_gradient = None if convection is None else ctx.point_expression(
             ufl.grad(ctx.v_n))
+        # grad v^n has gdim^2 values a point: Q's own 4 in 2-D, a space of 9 in 3-D.
+        gdim = ctx.v_n.ufl_shape[0]
+        self._gradient_space = None if convection is None or gdim == 2 else ctx.point_space(
+            gdim * gdim)
         self.start = ctx.function(ctx.Q, "stress_start")
 
     @staticmethod
@@ -66,6 +90,6 @@ class StressHistory:
         if self.convection is None:
             self.values(self.start)[:] = history
             return
-        grad_v = self.ctx.point_values(self._spin_gradient)
+        grad_v = self.ctx.point_values(self._spin_gradient, self._gradient_space)
         self.values(self.start)[:] = start_of_step(history, grad_v, float(self.ctx.dt.value),
                                                    self.convection, self.transport_weight)
