@@ -50,20 +50,31 @@ def amg_preconditioner() -> str:
     return "ml" if PETSc.Sys.hasExternalPackage("ml") else "gamg"
 
 
+def _rigid_motions(x: np.ndarray, gdim: int) -> list[np.ndarray]:
+    """The rigid velocities at points x (N, 3) as (N, gdim) arrays: the translations, then
+    the rotations about the origin (about z in 2-D; about z, x and y in 3-D)."""
+    motions = []
+    for k in range(gdim):
+        values = np.zeros((len(x), gdim))
+        values[:, k] = 1.0
+        motions.append(values)
+    # (i, j): the rotation in the x_i x_j plane, v_i = -x_j, v_j = x_i
+    for i, j in ((0, 1),) if gdim == 2 else ((0, 1), (1, 2), (2, 0)):
+        values = np.zeros((len(x), gdim))
+        values[:, i], values[:, j] = -x[:, j], x[:, i]
+        motions.append(values)
+    return motions
+
+
 def rigid_body_modes(V) -> PETSc.NullSpace:
-    """The plane rigid motions (two translations, the rotation about the origin) as
+    """The rigid motions (in 2-D two translations and the rotation, in 3-D three of each) as
     orthonormal vectors of V: what an elasticity-like operator's smallest eigenvectors look
     like, which algebraic multigrid needs to build its coarse spaces."""
     index_map, bs = V.dofmap.index_map, V.dofmap.index_map_bs
     owned = index_map.size_local
     x = V.tabulate_dof_coordinates()[:owned]
     modes = []
-    for k in range(3):
-        values = np.zeros((owned, bs))
-        if k < 2:
-            values[:, k] = 1.0
-        else:
-            values[:, 0], values[:, 1] = -x[:, 1], x[:, 0]
+    for values in _rigid_motions(x, bs):
         vec = PETSc.Vec().createMPI((owned * bs, PETSc.DECIDE), bsize=bs,
                                     comm=V.mesh.comm)
         vec.array[:] = values.ravel()  # a copy: the vector owns its memory
