@@ -185,7 +185,7 @@ def gamg_iterations(n: int, degree: int, modes: bool = True) -> int:
     return ksp.getIterationNumber()
 
 
-@pytest.mark.parametrize("degree, sizes", [(1, [8, 16, 32]), (2, [2, 4, 8])])
+@pytest.mark.parametrize("degree, sizes", [(1, [8, 16, 32]), (2, [3, 6, 12])])
 def test_gamg_iterations_bounded_3d(degree, sizes):
     """With the six modes GAMG's iteration count stays bounded as h halves twice, and the
     rotations are what keeps it so: with the translations alone (GAMG's default for a
