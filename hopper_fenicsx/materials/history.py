@@ -46,6 +46,10 @@ class StressHistory:
         self.scalar_space = ctx.point_space(1)
         self._spin_gradient = None if convection is None else ctx.point_expression(
             ufl.grad(ctx.v_n))
+        # grad v^n has gdim^2 values a point: Q's own 4 in 2-D, a space of 9 in 3-D.
+        gdim = ctx.v_n.ufl_shape[0]
+        self._gradient_space = None if convection is None or gdim == 2 else ctx.point_space(
+            gdim * gdim)
         self.start = ctx.function(ctx.Q, "stress_start")
 
     @staticmethod
@@ -69,6 +73,6 @@ class StressHistory:
         if self.convection is None:
             self.values(self.start)[:] = history
             return
-        grad_v = self.ctx.point_values(self._spin_gradient)
+        grad_v = self.ctx.point_values(self._spin_gradient, self._gradient_space)
         self.values(self.start)[:] = start_of_step(history, grad_v, float(self.ctx.dt.value),
                                                    self.convection, self.transport_weight)
