@@ -17,7 +17,6 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from hopper_fenicsx.materials.elastic import ElasticMaterial, hooke_increment
-from hopper_fenicsx.materials.newtonian import Newtonian
 from hopper_fenicsx.model import forms
 from hopper_fenicsx.model import pruning
 from hopper_fenicsx.numerics import linear
