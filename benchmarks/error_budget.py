@@ -100,7 +100,7 @@ def variant(name: str):
     elif name == "gauss_facet":
         from hopper_fenicsx.model import forms
         with patched(forms, "facet_quadrature_metadata",
-                     lambda k: {"quadrature_degree": 2 * k - 1}):
+                     lambda k, gdim=2, nodal=False: {"quadrature_degree": 2 * k - 1}):
             yield
     else:
         yield

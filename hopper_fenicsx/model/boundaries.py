@@ -95,6 +95,13 @@ class Boundary:
         """The traction (UFL vector) this boundary exerts on the material, if it has one."""
         return None
 
+    def traction_form(self, direction):
+        """The integral of the traction along the UFL vector `direction`, with the rule
+        (or rules) the residual integrates it with; None without a traction."""
+        traction = self.traction()
+        return None if traction is None else ufl.dot(traction, direction) * self.ctx.ds(
+            self.name)
+
     def owned_nodes(self) -> np.ndarray:
         """Block (node) indices of V on this boundary that this rank owns."""
         dofs = _boundary_dofs(self.ctx, self.name)
@@ -201,17 +208,35 @@ class SlipWall(Boundary):
                                             f"boundaries.{name}.normal_velocity")
 
     def _nodal_normal(self):
-        """The wall's unit normal at its own nodes (zero elsewhere), from its facets only."""
+        """The wall's unit normal at its own nodes (zero elsewhere), from its facets only:
+        the facet normals lumped onto the nodes. A P2 triangle's vertex functions integrate
+        to zero over it, so a 3-D P2 wall lumps onto its P1 nodes and interpolates the mid-side
+        nodes' normals from them (exact on a flat wall)."""
+        ctx = self.ctx
+        if _gdim(ctx) == 2 or ctx.velocity_degree == 1:
+            return self._lumped_normal(ctx.V)
+        from hopper_fenicsx.platform import compat
+        normal = dolfinx.fem.Function(ctx.V)
+        normal.interpolate(self._lumped_normal(compat.vector_space(ctx.mesh, 1)))
+        values = normal.x.array.reshape(-1, _gdim(ctx))
+        on_wall = np.zeros(len(values), bool)
+        on_wall[_boundary_dofs(ctx, self.name)] = True
+        values[~on_wall] = 0.0
+        norms = np.linalg.norm(values, axis=1)
+        values[norms > 0] /= norms[norms > 0, None]
+        return normal
+
+    def _lumped_normal(self, space):
         ctx = self.ctx
         ds = ctx.ds(self.name, weighted=False)
-        w = ctx.w
+        w = ufl.TestFunction(space)
         num = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(ufl.dot(ctx.normal, w) * ds))
         den = dolfinx.fem.petsc.assemble_vector(
             dolfinx.fem.form(ufl.dot(ufl.as_vector([1.0] * _gdim(ctx)), w) * ds))
         for vec in (num, den):
             vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
-        normal = dolfinx.fem.Function(ctx.V)
-        n_local = ctx.V.dofmap.index_map.size_local * _gdim(ctx)
+        normal = dolfinx.fem.Function(space)
+        n_local = space.dofmap.index_map.size_local * _gdim(ctx)
         values = np.zeros(n_local)
         on_wall = np.abs(den.array_r[:n_local]) > 0
         values[on_wall] = num.array_r[:n_local][on_wall] / den.array_r[:n_local][on_wall]
@@ -370,8 +395,14 @@ class FrictionWall(SlipWall):
     def terms(self):
         terms = super().terms()
         terms[f"wall_friction:{self.name}"] = (
-            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name))
+            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name, nodal=True))
         return terms
+
+    def traction_form(self, direction):
+        """The wall's normal push with its own rule, the friction with the nodal one."""
+        normal_part = ufl.dot(SlipWall.traction(self), direction) * self.ctx.ds(self.name)
+        return normal_part + ufl.dot(self.friction_traction(), direction) * self.ctx.ds(
+            self.name, nodal=True)
 
     def _nodal_trial(self):
         """(trial traction, limit mu_w max(p_n, 0)) at the owned wall nodes, for the current

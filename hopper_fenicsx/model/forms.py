@@ -39,7 +39,17 @@ def quadrature_degree(velocity_degree: int) -> int:
     return max(1, 2 * (velocity_degree - 1))
 
 
-def facet_quadrature_metadata(velocity_degree: int) -> dict:
+# The 3-D walls' nodal rule on the reference triangle (area 1/2): where the friction is
+# returned (facet_quadrature_metadata). P1: the vertices; P2: the mid-side nodes, exact for
+# quadratics (a P2 pressure's integral, so the friction sums to mu_w times the normal force).
+NODAL_TRIANGLE_RULES = {
+    1: ([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], [1.0 / 6.0] * 3),
+    2: ([[0.5, 0.5], [0.0, 0.5], [0.5, 0.0]], [1.0 / 6.0] * 3),
+}
+
+
+def facet_quadrature_metadata(velocity_degree: int, gdim: int = 2,
+                              nodal: bool = False) -> dict:
     """Boundary integrals use the Gauss-Lobatto rule whose points are the P_k nodes of the
     facet (Simpson for P2, trapezoid for P1).
 
@@ -47,7 +57,21 @@ def facet_quadrature_metadata(velocity_degree: int) -> dict:
     and its stations are reported, so a converged state committed as history is still in
     equilibrium (a Gauss rule would re-project the history and leave a residual at corners).
     The rule is exact to degree 2k - 1, enough for a P_k traction times a constant.
+
+    A 3-D mesh's triangles have no rule on all the P2 nodes that integrates a uniform
+    traction right with positive weights (the vertices' consistent share is zero), so there
+    the normal penalty uses the Gauss rule of degree 2k, and the friction (`nodal`) the rule
+    on the nodes that carry a P_k traction's resultant, NODAL_TRIANGLE_RULES: its return is
+    then the nodal history's, as in 2-D (docs/three-d.md).
     """
+    if gdim == 3 and nodal:
+        points, weights = NODAL_TRIANGLE_RULES[velocity_degree]
+        # Tuples, not arrays: UFL hashes the metadata through str().
+        return {"quadrature_rule": "custom", "quadrature_degree": 2,
+                "quadrature_points": tuple(map(tuple, points)),
+                "quadrature_weights": tuple(weights)}
+    if gdim == 3:
+        return {"quadrature_degree": 2 * velocity_degree}
     return {"quadrature_rule": "GLL", "quadrature_degree": 2 * velocity_degree - 1}
 
 
@@ -179,11 +203,13 @@ class FormContext:
             "dx", domain=self.mesh,
             metadata={"quadrature_degree": degree, "quadrature_scheme": "default"}))
 
-    def ds(self, name: str, weighted: bool = True):
+    def ds(self, name: str, weighted: bool = True, nodal: bool = False):
         """The named boundary's measure; `weighted=False`: without r, for its geometry
-        (length, normal), which an axis at r = 0 has too."""
+        (length, normal), which an axis at r = 0 has too; `nodal`: the friction's rule
+        (the same one in 2-D, facet_quadrature_metadata)."""
         measure = ufl.Measure("ds", domain=self.mesh, subdomain_data=self.facet_tags,
-                              metadata=facet_quadrature_metadata(self.velocity_degree))
+                              metadata=facet_quadrature_metadata(
+                                  self.velocity_degree, self.mesh.geometry.dim, nodal))
         measure = measure(self.boundary_ids[name])
         return self._weighted(measure) if weighted else measure
 

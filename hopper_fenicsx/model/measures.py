@@ -149,7 +149,6 @@ class Measures:
         t = boundary_tangent(n)
         parts = []
         for boundary in self.problem.boundaries:
-            ds = ctx.ds(boundary.name)
             nodes = getattr(boundary, "support_nodes", None)
             if nodes is not None:
                 frame = []
@@ -161,9 +160,8 @@ class Measures:
             elif not boundary.terms():
                 parts.append(("free",))
             else:
-                traction = boundary.traction()
                 directions = (*_unit_vectors(ctx.mesh.geometry.dim), -n, t)
-                parts.append(("traction", [dolfinx.fem.form(ufl.dot(traction, d) * ds)
+                parts.append(("traction", [dolfinx.fem.form(boundary.traction_form(d))
                                            for d in directions]))
         return parts
 

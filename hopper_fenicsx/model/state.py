@@ -46,7 +46,8 @@ def state(problem) -> tuple[dict, dict]:
     the points' coordinates, and how many leading rows it owns; the scalars). Keyed by
     coordinates, a checkpoint does not depend on the partition."""
     V, Q = problem.ctx.V, problem.ctx.Q
-    nodes = V.tabulate_dof_coordinates()[:, :2]
+    gdim = problem.mesh.geometry.dim
+    nodes = V.tabulate_dof_coordinates()[:, :gdim]
     owned_nodes = V.dofmap.index_map.size_local
     points = quadrature_point_coordinates(problem)
     owned_points = Q.dofmap.index_map.size_local
@@ -64,7 +65,7 @@ def state(problem) -> tuple[dict, dict]:
     for boundary in problem.boundaries:
         for name, values in boundary.state().items():
             values = np.array(values)
-            if len(values) == len(nodes) * 2:
+            if len(values) == len(nodes) * gdim:
                 out[f"boundary/{boundary.name}/{name}"] = on_nodes(values)
             else:  # per owned wall node (e.g. which nodes slip)
                 out[f"boundary/{boundary.name}/{name}"] = (
@@ -79,13 +80,13 @@ def state(problem) -> tuple[dict, dict]:
 
 
 def quadrature_point_coordinates(problem) -> np.ndarray:
-    """(x, y) of this rank's quadrature points (ghost cells' included), in Q's order
+    """(x, y), or (x, y, z) in 3-D, of this rank's quadrature points (ghost cells' included), in Q's order
     (computed once per problem: the Expression's compilation is collective)."""
     if problem not in _POINTS:
         expression = dolfinx.fem.Expression(ufl.SpatialCoordinate(problem.mesh),
                                             problem.material.points)
         _POINTS[problem] = compat.quadrature_values(
-            expression, problem.material.scalar_space, components=2)
+            expression, problem.material.scalar_space, components=problem.mesh.geometry.dim)
     return _POINTS[problem]
 
 

@@ -29,8 +29,10 @@ GRID = 1e-8
 
 
 def _keys(coordinates: np.ndarray, shift: float) -> np.ndarray:
-    cells = np.floor(np.asarray(coordinates, dtype=float)[:, :2] / GRID + shift)
-    return np.ascontiguousarray(cells.astype(np.int64)).view(np.dtype((np.void, 16))).ravel()
+    """One opaque key per point: its grid cell's integer coordinates (2 or 3) as bytes."""
+    cells = np.floor(np.asarray(coordinates, dtype=float) / GRID + shift).astype(np.int64)
+    width = 8 * cells.shape[1]
+    return np.ascontiguousarray(cells).view(np.dtype((np.void, width))).ravel()
 
 
 def _lookup(table: np.ndarray, coordinates: np.ndarray) -> np.ndarray | None:

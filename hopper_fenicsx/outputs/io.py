@@ -23,6 +23,19 @@ WALL_COLUMNS = ["time", "wall", "x", "y", "s", "p_n", "tau", "v_n", "v_t", "slip
 # One row per boundary per output time: the force it exerts on the material (N/m), see
 # measures.Reaction for the normal and tangential parts' signs.
 REACTION_COLUMNS = ["time", "boundary", "Fx", "Fy", "F_normal", "F_tangential"]
+# A 3-D scene's (model.stations_3d, measures.Reaction3D): z is up, theta the angle around
+# the z axis (degrees from +x), s the depth below the wall's top.
+WALL_COLUMNS_3D = ["time", "wall", "x", "y", "z", "theta", "s", "p_n", "tau", "v_n", "v_t",
+                   "slip", "p_n_facet", "tau_facet"]
+REACTION_COLUMNS_3D = ["time", "boundary", "Fx", "Fy", "Fz", "F_normal", "F_tangential"]
+
+
+def wall_columns(gdim: int) -> list[str]:
+    return WALL_COLUMNS_3D if gdim == 3 else WALL_COLUMNS
+
+
+def reaction_columns(gdim: int) -> list[str]:
+    return REACTION_COLUMNS_3D if gdim == 3 else REACTION_COLUMNS
 # One row per attempted step: a retried step appears with converged = 0 and its reason.
 HISTORY_COLUMNS = ["step", "time", "dt", "converged", "reason", "iterations", "residual",
                    "residual_evaluations", "jacobian_assemblies", "factorisations",

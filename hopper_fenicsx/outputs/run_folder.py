@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from hopper_fenicsx.model.measures import WallStations
+from hopper_fenicsx.model.stations_3d import wall_stations
 from hopper_fenicsx.outputs import checkpoint, io, report
 from hopper_fenicsx.outputs.figures import planned_figures
 
@@ -18,12 +18,13 @@ def files(problem) -> list[tuple[str, str]]:
     """The files a run of `problem`'s scene writes, each with what it holds."""
     scene, output = problem.scene, problem.scene.output
     walls = ", ".join(b.name for b in problem.walls) or "none"
+    gdim = problem.mesh.geometry.dim
     out = []
     if output.xdmf:
         out.append(("fields.xdmf", ", ".join(io.FieldWriter.field_names(problem))))
-    out += [("wall_pressure.csv", f"walls {walls}: {', '.join(io.WALL_COLUMNS)}"),
+    out += [("wall_pressure.csv", f"walls {walls}: {', '.join(io.wall_columns(gdim))}"),
             ("reactions.csv", f"{', '.join(b.name for b in problem.boundaries)}: "
-             f"{', '.join(io.REACTION_COLUMNS)}"),
+             f"{', '.join(io.reaction_columns(gdim))}"),
             ("history.csv", ", ".join(io.HISTORY_COLUMNS) + (
                 " (cfl, kinetic_energy empty: no inertia)" if scene.loading.quasi_static
                 else ""))]
@@ -62,7 +63,7 @@ class RunFolder:
         if problem.scene.output.xdmf:
             self.fields = io.FieldWriter(problem, self.path / "fields.xdmf",
                                          append=bool(extra.get("written")), log=log)
-        self.stations = WallStations(problem)
+        self.stations = wall_stations(problem)
         self.wall_rows = extra.get("wall_rows", [])
         self.reaction_rows = extra.get("reaction_rows", [])
         self.written = extra.get("written", [])
@@ -77,8 +78,10 @@ class RunFolder:
                 self.fields.write(t)
         self.written.append(t)
         if self.comm.rank == 0:
-            io.write_csv(self.path / "wall_pressure.csv", io.WALL_COLUMNS, self.wall_rows)
-            io.write_csv(self.path / "reactions.csv", io.REACTION_COLUMNS, self.reaction_rows)
+            gdim = problem.mesh.geometry.dim
+            io.write_csv(self.path / "wall_pressure.csv", io.wall_columns(gdim), self.wall_rows)
+            io.write_csv(self.path / "reactions.csv", io.reaction_columns(gdim),
+                         self.reaction_rows)
 
     def checkpoint(self, loop_state: dict, extra: dict) -> None:
         state = {"wall_rows": self.wall_rows, "reaction_rows": self.reaction_rows,
