@@ -148,3 +148,48 @@ def test_box_held_by_friction_stays_at_rest(shared_dir, comm):
     assert np.mean([r["slip"] for r in wall]) < 0.25
     assert -force @ fall < 0.9 * 0.8 * force @ normal
     assert max(abs(r["v_t"]) for r in wall) < 1e-12
+
+
+SILO_3D = """name = "silo_3d"
+[geometry]
+model = "3d"
+shape = "{shape}"
+hopper = "{hopper}"
+fill_height = 1.0
+mesh_size = 0.2
+[boundaries.bin_wall]
+kind = "friction"
+mu_w = 0.4
+[boundaries.{bottom}]
+kind = "friction"
+mu_w = 0.4
+[boundaries.outlet]
+kind = "rigid"
+[boundaries.top]
+kind = "traction"
+"""
+
+
+@pytest.mark.parametrize("shape, hopper, bottom", [("round", "converging", "hopper_wall"),
+                                                    ("rectangular", "flat", "floor")])
+def test_a_3d_silo_scene_reads_and_its_curved_or_edged_walls_are_refused(
+        tmp_path, run_cli, shape, hopper, bottom):
+    """geometry.model = "3d" is a Silo3D whose roles are its boundaries' names, written back
+    as it was read. Its walls are curved (round) or meet at edges (a square bin's corners),
+    which the walls' nodal history cannot carry yet: the run stops before it writes
+    anything, with one line naming the wall and exit status 2."""
+    from hopper_fenicsx.scene.geometry_3d import Silo3D
+    from hopper_fenicsx.scene.spec import scene_from_dict
+    import tomllib
+    text = SILO_3D.format(shape=shape, hopper=hopper, bottom=bottom)
+    scene = scene_from_dict(tomllib.loads(text))
+    assert isinstance(scene.geometry, Silo3D) and scene.geometry.shape == shape
+    assert scene.roles() == {r: r for r in ("bin_wall", bottom, "outlet", "top")}
+    assert scene_from_dict(tomllib.loads(scene.to_toml())).geometry == scene.geometry
+    path = tmp_path / "silo.toml"
+    path.write_text(text)
+    status, out, err = run_cli(path, "-o", tmp_path / "out")
+    assert status == 2
+    lines = [line for line in (out + err).splitlines() if line.strip()]
+    assert lines == [lines[-1]] and lines[-1].startswith("error: boundaries.bin_wall:"), lines
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["silo.toml"]

@@ -42,6 +42,9 @@ def prepare_mesh_file(scene, workdir: Path | None = None) -> Path:
         elif scene.mesh.script:
             _mesh_from_script(Path(scene.base_dir) / scene.mesh.script, target,
                               scene.mesh.arguments)
+        elif getattr(scene.geometry, "model", None) == "3d":
+            from hopper_fenicsx.mesh.geometry_3d import write_msh_3d
+            write_msh_3d(scene.geometry, target)
         else:
             write_msh(scene.geometry, target)
     except BaseException:

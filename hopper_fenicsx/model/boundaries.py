@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import dolfinx.fem
 import numpy as np
+from mpi4py import MPI
 import ufl
 from petsc4py import PETSc
 
@@ -213,11 +214,15 @@ class SlipWall(Boundary):
         to zero over it, so a 3-D P2 wall lumps onto its P1 nodes and interpolates the mid-side
         nodes' normals from them (exact on a flat wall)."""
         ctx = self.ctx
-        if _gdim(ctx) == 2 or ctx.velocity_degree == 1:
+        if _gdim(ctx) == 2:
             return self._lumped_normal(ctx.V)
         from hopper_fenicsx.platform import compat
+        lumped = self._lumped_normal(compat.vector_space(ctx.mesh, 1), normalise=False)
+        self._check_planar(lumped)
+        if ctx.velocity_degree == 1:
+            return self._lumped_normal(ctx.V)
         normal = dolfinx.fem.Function(ctx.V)
-        normal.interpolate(self._lumped_normal(compat.vector_space(ctx.mesh, 1)))
+        normal.interpolate(lumped)
         values = normal.x.array.reshape(-1, _gdim(ctx))
         on_wall = np.zeros(len(values), bool)
         on_wall[_boundary_dofs(ctx, self.name)] = True
@@ -226,7 +231,24 @@ class SlipWall(Boundary):
         values[norms > 0] /= norms[norms > 0, None]
         return normal
 
-    def _lumped_normal(self, space):
+    def _check_planar(self, lumped) -> None:
+        """A 3-D wall must be plane: its history is one gap and one traction per node along
+        the node's mean normal, which a curved wall's or an edge's facets, each with its own
+        normal, do not share (a round silo's fill was out of equilibrium by 17% of its
+        weight, a square bin's by 2%). Refused until the history is the facets' own
+        (docs/three-d.md)."""
+        values = lumped.x.array.reshape(-1, _gdim(self.ctx))
+        norms = np.linalg.norm(values, axis=1)
+        on_wall = norms > 0
+        # The mean of unit normals is shorter than 1 unless they all agree.
+        local = float(norms[on_wall].min(initial=1.0))
+        if self.ctx.mesh.comm.allreduce(local, op=MPI.MIN) < 1.0 - 1e-9:
+            from hopper_fenicsx.errors import SceneError
+            raise SceneError(f"boundaries.{self.name}", "a 3-D wall must be plane for now: "
+                             "this one is curved or has an edge (its facets' normals differ; "
+                             "docs/three-d.md, 'What is not 3-D yet')")
+
+    def _lumped_normal(self, space, normalise: bool = True):
         ctx = self.ctx
         ds = ctx.ds(self.name, weighted=False)
         w = ufl.TestFunction(space)
@@ -241,8 +263,9 @@ class SlipWall(Boundary):
         on_wall = np.abs(den.array_r[:n_local]) > 0
         values[on_wall] = num.array_r[:n_local][on_wall] / den.array_r[:n_local][on_wall]
         values = values.reshape(-1, _gdim(ctx))
-        norms = np.linalg.norm(values, axis=1)
-        values[norms > 0] /= norms[norms > 0, None]
+        if normalise:
+            norms = np.linalg.norm(values, axis=1)
+            values[norms > 0] /= norms[norms > 0, None]
         normal.x.array[:n_local] = values.ravel()
         normal.x.scatter_forward()
         return normal

@@ -77,8 +77,9 @@ class BinHopper:
                       "target element size away from the outlet and the transition, m"),
         "outlet_refinement": ("(0, 1] (1: a uniform mesh)", "element size at the outlet and "
                               "the transition, as a fraction of mesh_size"),
-        "model": ('"full" | "half" | "axisymmetric"', "the whole plane section, its right "
-                  "half with a symmetry line, or that half as a round silo's meridian section"),
+        "model": ('"full" | "half" | "axisymmetric" | "3d"', "the whole plane section, its "
+                  "right half with a symmetry line, that half as a round silo's meridian "
+                  "section, or a three-dimensional silo (its keys below)"),
     }
 
     bin_width: float = 1.0

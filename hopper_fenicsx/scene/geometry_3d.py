@@ -9,8 +9,9 @@ box of bin_width (along x) by bin_depth (along y) on a pyramid, or on a wedge wh
 outlet spans the whole depth. The hopper joins the bin's bottom rim to the outlet's rim by
 straight lines (a ruled surface), so an offset outlet makes an oblique cone or pyramid.
 A flat-bottomed silo (hopper = "flat") has no hopper: the bin stands on a floor at z = 0
-with an orifice in it. Meshing is `hopper_fenicsx.mesh.geometry_3d`'s job; nothing in the
-scene or run path uses this yet (docs/three-d-geometry.md).
+with an orifice in it. Meshing is `hopper_fenicsx.mesh.geometry_3d`'s job; a scene's
+[geometry] with model = "3d" is one (scene.spec), whose run its curved or edged walls stop
+for now (model.boundaries, docs/three-d-geometry.md).
 """
 from __future__ import annotations
 
@@ -108,6 +109,16 @@ class Silo3D:
             raise SceneError("geometry.outlet_refinement", f"must lie in (0, 1], got {r!r}")
         _check_outlet(self)  # after the sizes: a flat round floor's offset limit uses them
         _check_sizes(self)
+
+    # --- what a scene asks of its geometry (as of scene.geometry.BinHopper) -------------
+    model = "3d"  # a class constant, not a field: the [geometry] table's key that chose it
+    axisymmetric = False
+    sectioned = False  # a whole silo: no symmetry plane
+
+    @property
+    def boundary_roles(self) -> dict:
+        """Boundary name -> role of its mesh: each boundary has the role of its name."""
+        return {role: role for role in self.roles}
 
     # --- the resolved dimensions -----------------------------------------------------
     @property

@@ -14,6 +14,7 @@ import typing
 
 from hopper_fenicsx.scene import boundary_kinds, checks, spec, tables, toml_text
 from hopper_fenicsx.scene.geometry import BinHopper
+from hopper_fenicsx.scene.geometry_3d import Silo3D
 
 COMMAND = "/usr/bin/python3 -m hopper_fenicsx.scene.reference > docs/scenes.md"
 
@@ -26,7 +27,8 @@ TOP_LEVEL = ("name", "description")
 
 def documented_classes() -> list[type]:
     """Every dataclass whose fields the reference documents."""
-    return [spec.Scene] + [cls for _, cls in TABLES] + list(boundary_kinds.BOUNDARY_KINDS.values())
+    return ([spec.Scene] + [cls for _, cls in TABLES] + [Silo3D]
+            + list(boundary_kinds.BOUNDARY_KINDS.values()))
 
 
 def type_name(hint) -> str:
@@ -134,6 +136,15 @@ def render() -> str:
     for name, cls in TABLES:
         out += [f"## {name}", "", f"`[{name}]`: {spec.Scene.FIELD_DOC[name][1]}.", ""]
         out += table_rows(cls, table=name) + [""]
+        if cls is BinHopper:
+            out += ["### `[geometry]` with `model = \"3d\"`", "",
+                    "A three-dimensional silo (z up, the bin's axis the z axis, the outlet on "
+                    "z = 0): these keys instead of the plane ones. Its boundaries are "
+                    "`bin_wall`, `hopper_wall` (or `floor` when flat), `outlet` and `top`, each "
+                    "with the role of its name. Its mesh is made for the run; its walls are "
+                    "curved or meet at edges, which a run refuses for now "
+                    "([three-d.md](three-d.md)).", ""]
+            out += table_rows(Silo3D, table=name) + [""]
     out += ["## boundaries.NAME", "",
             "`[boundaries.NAME]`, one table per named boundary of the mesh (a scene needs at "
             "least one): " + spec.Scene.FIELD_DOC["boundaries"][1] + ". `kind` chooses the "

@@ -34,6 +34,7 @@ from hopper_fenicsx.scene.boundary_kinds import (
     _validate_boundary,
 )
 from hopper_fenicsx.scene.checks import _require
+from hopper_fenicsx.scene.geometry_3d import ROLES_3D, Silo3D
 from hopper_fenicsx.scene.tables import (
     InitialSpec,
     LawParameters,
@@ -157,7 +158,7 @@ class Scene:
 
     def boundary_with_role(self, role: str) -> str | None:
         """The name of the boundary that is `role` (one of ROLES) to the silo, or None."""
-        if role not in ROLES:
+        if role not in ROLES and role not in ROLES_3D:
             raise ValueError(f"unknown role {role!r} (known: {', '.join(ROLES)})")
         return self.roles().get(role)
 
@@ -176,7 +177,9 @@ class Scene:
         a polygon that draws one (`geometry.polygon_bin_hopper` states the rule); None for
         a mesh file or script, or a polygon that is no bin-hopper."""
         if self.is_bin_hopper:
-            return self.geometry
+            # A 3-D silo's references (EN 1991-4's, the plane sections' closed forms) are
+            # not there yet.
+            return None if isinstance(self.geometry, Silo3D) else self.geometry
         if not self.mesh.polygon:
             return None
         roles = self.roles()
@@ -187,7 +190,8 @@ class Scene:
     # --- mesh ----------------------------------------------------------------------------
     def stored_mesh_name(self) -> str | None:
         """Name of the stored mesh in meshes/ that this scene's geometry is, if any."""
-        if self.mesh.file or self.mesh.script or self.mesh.polygon:
+        if self.mesh.file or self.mesh.script or self.mesh.polygon \
+                or isinstance(self.geometry, Silo3D):  # a 3-D silo is meshed for its run
             return None
         meshed = (dataclasses.replace(self.geometry, model="half")
                   if self.geometry.axisymmetric else self.geometry)  # the same mesh
@@ -208,6 +212,8 @@ class Scene:
         out = {"name": self.name, "description": self.description}
         for section in SECTIONS:
             out[section] = dataclasses.asdict(getattr(self, section))
+        if isinstance(self.geometry, Silo3D):
+            out["geometry"] = {"model": Silo3D.model, **out["geometry"]}
         out["mesh"]["parameters"] = self.mesh.arguments  # written as [mesh.parameters]
         out["material"]["viscous_parameters"] = self.material.viscous_arguments
         out["boundaries"] = {n: {k: v for k, v in dataclasses.asdict(s).items()
@@ -285,6 +291,13 @@ def _build(cls, table, where: str):
         raise SceneError(where, str(err)) from None
 
 
+def _build_section(section: str, cls, table):
+    """A section's dataclass; [geometry] with model = "3d" is a three-dimensional silo."""
+    if section == "geometry" and isinstance(table, dict) and table.get("model") == Silo3D.model:
+        return Silo3D.from_table({k: v for k, v in table.items() if k != "model"})
+    return _build(cls, table, section)
+
+
 def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
     known = set(SECTIONS) | {"name", "description", "boundaries"}
     for key in data:
@@ -297,7 +310,7 @@ def scene_from_dict(data: dict, base_dir: str = ".") -> Scene:
             kwargs[key] = _coerce(data[key], str, key)
     for section, cls in SECTIONS.items():
         if section in data:
-            kwargs[section] = _build(cls, data[section], section)
+            kwargs[section] = _build_section(section, cls, data[section])
     boundaries = {}
     raw = data.get("boundaries", {})
     if not isinstance(raw, dict):
