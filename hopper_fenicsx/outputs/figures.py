@@ -351,6 +351,7 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
     if not walls:
         return
     times = sorted({r["time"] for r in rows})
+    up = "z" if "z" in rows[0] else "y"  # the height: y in a plane section, z in 3-D
     fig, axes = plt.subplots(1, len(walls), figsize=(5.2 * len(walls), 5.5), squeeze=False)
     # A colour a time (eight output times in shades of one hue could not be told apart),
     # a marker a quantity: dots p_n, crosses tau.
@@ -360,8 +361,8 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
         ax.plot([], [], "kx", ms=4, label=r"$\tau$")
         for t, colour in zip(times, colours):
             sel = [r for r in rows if r["wall"] == wall and r["time"] == t]
-            sel.sort(key=lambda r: r["y"])
-            y = np.array([r["y"] for r in sel])
+            sel.sort(key=lambda r: r[up])
+            y = np.array([r[up] for r in sel])
             label = f"t = {t:g} s" if len(times) > 1 else None
             ax.plot(np.array([r["p_n_facet"] for r in sel]) / 1e3, y, ".", ms=3,
                     color=colour, label=label)
@@ -381,7 +382,7 @@ def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
             ax.plot(spec.mu_w * p / 1e3, y, "k--", lw=1.0, label=r"Janssen $\mu_w p$")
         ax.set_title(wall.replace("_", " "))
         xlabel = "wall traction, facet means (kPa)"
-        ax.set_ylabel("height y (m)")
+        ax.set_ylabel(f"height {up} (m)")
         ax.grid(alpha=0.3)
         # The re-entrant bin-hopper corner carries a stress singularity: scale the axis to
         # the wall's bulk and note the clipped peak instead of letting it flatten the curve.

@@ -189,6 +189,11 @@ class FieldWriter:
     averages), and with a viscosity the viscous part's components."""
 
     COMPONENTS = ("xx", "yy", "zz", "xy")
+    COMPONENTS_3D = ("xx", "yy", "zz", "xy", "yz", "xz")  # model.forms' 3-D state layout
+
+    @classmethod
+    def components(cls, problem) -> tuple:
+        return cls.COMPONENTS_3D if problem.mesh.geometry.dim == 3 else cls.COMPONENTS
 
     DATA = "fields"  # the folder of dolfinx's own file pair (one grid per field)
 
@@ -234,10 +239,11 @@ class FieldWriter:
             law = forms.rate_law_for(problem.scene, problem.plan)
             stresses = {"stress": forms.total_stress(problem.stress_n, law, problem.ctx, problem.v),
                         "viscous_stress": law.stress(problem.ctx, problem.v)}
-        tensor_space = compat.tensor_dg_space(mesh, 0, 4)
+        self.names = self.components(problem)
+        tensor_space = compat.tensor_dg_space(mesh, 0, len(self.names))
         self.stresses = {
             prefix: ([dolfinx.fem.Function(cell_space, name=f"{prefix}_{c}")
-                      for c in self.COMPONENTS],
+                      for c in self.names],
                      forms.lumped_projection(expression, tensor_space, problem.ctx.dx)[1])
             for prefix, expression in stresses.items()}
         self.material_fields = [forms.lumped_projection(f, cell_space, problem.ctx.dx, name)
@@ -246,16 +252,17 @@ class FieldWriter:
     @classmethod
     def field_names(cls, problem) -> list[str]:
         """The fields this writer writes for `problem`: only those that exist."""
-        names = ["velocity", *(f"stress_{c}" for c in cls.COMPONENTS), "mean_pressure"]
+        components = cls.components(problem)
+        names = ["velocity", *(f"stress_{c}" for c in components), "mean_pressure"]
         if problem.plan.needed("viscous"):
-            names += [f"viscous_stress_{c}" for c in cls.COMPONENTS]
+            names += [f"viscous_stress_{c}" for c in components]
         return names + list(problem.material.output_fields())
 
     def write(self, t: float):
         self.velocity.interpolate(self.problem.v)
         functions = [self.velocity]
         for prefix, (components, project) in self.stresses.items():
-            values = project().x.array.reshape(-1, 4)
+            values = project().x.array.reshape(-1, len(self.names))
             for i, component in enumerate(components):
                 component.x.array[:] = values[:, i]
             functions += components
