@@ -33,7 +33,7 @@ class Reaction(typing.NamedTuple):
 
 class Reaction3D(typing.NamedTuple):
     """Reaction of a 3-D scene (N; z is up): the components, then -F.n and F.t with t the
-    boundary's meridian, pointing up it (the stations' tangent, boundaries.up_the_wall)."""
+    boundary's meridian, pointing up it (the stations' tangent, walls.up_the_wall)."""
     Fx: float
     Fy: float
     Fz: float
@@ -43,7 +43,7 @@ class Reaction3D(typing.NamedTuple):
 
 def boundary_tangent(n):
     """The unit tangent pointing up the boundary at outward normal n: the wall stations'
-    (boundaries.up_the_wall). Plane: (-n_y, n_x) turned up (along +x where it is level);
+    (walls.up_the_wall). Plane: (-n_y, n_x) turned up (along +x where it is level);
     3-D: the vertical's projection onto the boundary (+x's where it is level)."""
     if n.ufl_shape[0] == 2:
         up = ufl.conditional(ufl.gt(abs(n[0]), 1e-12), ufl.sign(n[0]), -ufl.sign(n[1]))

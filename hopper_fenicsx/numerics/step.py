@@ -460,7 +460,7 @@ class StepSolver:
         """Pick the friction branch at the walls' ties from an elastic predictor.
 
         Where a wall is unloaded and at rest (the first step of a fill, a body set down on
-        a wall) the friction return has no derivative (boundaries.FrictionWall). One linear
+        a wall) the friction return has no derivative (walls.FrictionWall). One linear
         solve from the step's first iterate with every tie on the stick branch (the
         elastic predictor, as the bulk's return map is elastic at f = 0) shows which ties
         the load makes slide and in which direction; Newton then starts from the same first

@@ -11,7 +11,7 @@ straight lines (a ruled surface), so an offset outlet makes an oblique cone or p
 A flat-bottomed silo (hopper = "flat") has no hopper: the bin stands on a floor at z = 0
 with an orifice in it. Meshing is `hopper_fenicsx.mesh.geometry_3d`'s job; a scene's
 [geometry] with model = "3d" is one (scene.spec), whose run its curved or edged walls stop
-for now (model.boundaries, docs/three-d-geometry.md).
+for now (model.walls, docs/three-d-geometry.md).
 """
 from __future__ import annotations
 

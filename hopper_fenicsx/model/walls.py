@@ -1,0 +1,341 @@
+"""The walls: a penalty k = penalty * E / h on the accumulated normal displacement (a
+nodal history, so a fill at rest keeps its pressure) and an elastic-stick / Coulomb-slip
+return of the tangential traction onto |t_t| <= mu_w p_n, the interface's own return map
+(a disk in 3-D). The weak form integrates at the facet's quadrature points; the history
+and the reported stations live at the wall's nodes with their nodal normal. The wall
+treatment in full: docs/method.md, "The wall treatment"; in 3-D, docs/three-d.md.
+"""
+from __future__ import annotations
+
+import dolfinx.fem
+import numpy as np
+import ufl
+from mpi4py import MPI
+from petsc4py import PETSc
+
+from hopper_fenicsx.model.boundary_base import Boundary, _boundary_dofs, _facet_dim, _facets, _gdim
+from hopper_fenicsx.model.time_scheme import Levels
+from hopper_fenicsx.scene.expressions import constant_or_parse
+
+
+def up_the_wall(n: np.ndarray) -> np.ndarray:
+    """Unit tangents pointing up the wall at nodes of unit normal n (N, gdim): the wall
+    frame in which the stations report friction (down-wall friction on the material is
+    negative). Plane: n turned a quarter, pointing up (+x on a horizontal wall). 3-D (z up):
+    the vertical's projection onto the wall, the wall's meridian; +x projected on a
+    horizontal wall."""
+    if n.shape[1] == 2:
+        tangent = np.column_stack([-n[:, 1], n[:, 0]])
+        flip = (tangent[:, 1] < 0) | ((tangent[:, 1] == 0) & (tangent[:, 0] < 0))
+        tangent[flip] *= -1
+        return tangent
+    up = np.zeros_like(n)
+    up[:, 2] = 1.0
+    tangent = up - n[:, 2:3] * n
+    flat = np.linalg.norm(tangent, axis=1) < 1e-8
+    tangent[flat] = np.array([1.0, 0.0, 0.0]) - n[flat, 0:1] * n[flat]
+    norms = np.linalg.norm(tangent, axis=1)
+    return tangent / np.where(norms > 0, norms, 1.0)[:, None]
+
+
+class SlipWall(Boundary):
+    """v.n = 0 by a penalty on the accumulated normal displacement; no friction."""
+
+    reports_wall_pressure = True
+
+    def __init__(self, name, spec, ctx, penalty: float):
+        super().__init__(name, spec, ctx)
+        ds = ctx.ds(name, weighted=False)
+        comm = ctx.mesh.comm
+        length = comm.allreduce(dolfinx.fem.assemble_scalar(dolfinx.fem.form(1.0 * ds)))
+        owned = ctx.mesh.topology.index_map(_facet_dim(ctx)).size_local
+        count = comm.allreduce(int(np.sum(_facets(ctx, name) < owned)))
+        self.facet_size = length / count
+        self.length = length
+        self.stiffness = ctx.constant(penalty * ctx.E / self.facet_size)
+        self.nodal_normal = self._nodal_normal()
+        dofs = _boundary_dofs(ctx, name)
+        self.nodes = dofs[dofs < ctx.V.dofmap.index_map.size_local]  # owned wall nodes
+        # g n at the wall nodes (zero elsewhere): the accumulated normal displacement g
+        # times the wall's nodal normal, so that g n . n_facet = g on the wall's facets.
+        self.normal_gap = dolfinx.fem.Function(ctx.V, name=f"{name}_normal_gap")
+        self.gap_levels = Levels(self.normal_gap, ctx.two_levels, f"{name}/normal_gap")
+        # The wall's prescribed speed along its outward normal (0 for a symmetry line),
+        # parsed once: the residual's UFL and every commit read it.
+        self.wall_speed = constant_or_parse(getattr(spec, "normal_velocity", 0.0), ("t",),
+                                            f"boundaries.{name}.normal_velocity")
+
+    def _nodal_normal(self):
+        """The wall's unit normal at its own nodes (zero elsewhere), from its facets only:
+        the facet normals lumped onto the nodes. A P2 triangle's vertex functions integrate
+        to zero over it, so a 3-D P2 wall lumps onto its P1 nodes and interpolates the mid-side
+        nodes' normals from them (exact on a flat wall)."""
+        ctx = self.ctx
+        if _gdim(ctx) == 2:
+            return self._lumped_normal(ctx.V)
+        from hopper_fenicsx.platform import compat
+        lumped = self._lumped_normal(compat.vector_space(ctx.mesh, 1), normalise=False)
+        self._check_planar(lumped)
+        if ctx.velocity_degree == 1:
+            return self._lumped_normal(ctx.V)
+        normal = dolfinx.fem.Function(ctx.V)
+        normal.interpolate(lumped)
+        values = normal.x.array.reshape(-1, _gdim(ctx))
+        on_wall = np.zeros(len(values), bool)
+        on_wall[_boundary_dofs(ctx, self.name)] = True
+        values[~on_wall] = 0.0
+        norms = np.linalg.norm(values, axis=1)
+        values[norms > 0] /= norms[norms > 0, None]
+        return normal
+
+    def _check_planar(self, lumped) -> None:
+        """A 3-D wall must be plane: its history is one gap and one traction per node along
+        the node's mean normal, which a curved wall's or an edge's facets, each with its own
+        normal, do not share (a round silo's fill was out of equilibrium by 17% of its
+        weight, a square bin's by 2%). Refused until the history is the facets' own
+        (docs/three-d.md)."""
+        values = lumped.x.array.reshape(-1, _gdim(self.ctx))
+        norms = np.linalg.norm(values, axis=1)
+        on_wall = norms > 0
+        # The mean of unit normals is shorter than 1 unless they all agree.
+        local = float(norms[on_wall].min(initial=1.0))
+        if self.ctx.mesh.comm.allreduce(local, op=MPI.MIN) < 1.0 - 1e-9:
+            from hopper_fenicsx.errors import SceneError
+            raise SceneError(f"boundaries.{self.name}", "a 3-D wall must be plane for now: "
+                             "this one is curved or has an edge (its facets' normals differ; "
+                             "docs/three-d.md, 'What is not 3-D yet')")
+
+    def _lumped_normal(self, space, normalise: bool = True):
+        ctx = self.ctx
+        ds = ctx.ds(self.name, weighted=False)
+        w = ufl.TestFunction(space)
+        num = dolfinx.fem.petsc.assemble_vector(dolfinx.fem.form(ufl.dot(ctx.normal, w) * ds))
+        den = dolfinx.fem.petsc.assemble_vector(
+            dolfinx.fem.form(ufl.dot(ufl.as_vector([1.0] * _gdim(ctx)), w) * ds))
+        for vec in (num, den):
+            vec.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        normal = dolfinx.fem.Function(space)
+        n_local = space.dofmap.index_map.size_local * _gdim(ctx)
+        values = np.zeros(n_local)
+        on_wall = np.abs(den.array_r[:n_local]) > 0
+        values[on_wall] = num.array_r[:n_local][on_wall] / den.array_r[:n_local][on_wall]
+        values = values.reshape(-1, _gdim(ctx))
+        if normalise:
+            norms = np.linalg.norm(values, axis=1)
+            values[norms > 0] /= norms[norms > 0, None]
+        normal.x.array[:n_local] = values.ravel()
+        normal.x.scatter_forward()
+        return normal
+
+    def normal_pressure(self):
+        """p_n at the quadrature points, compressive positive: the penalty on the normal
+        gap after the step, g + dt (v.n - v_w)."""
+        ctx = self.ctx
+        penetration_rate = ufl.dot(ctx.v, ctx.normal)
+        speed = self.wall_speed
+        if not (speed.is_constant and speed.value() == 0.0):
+            penetration_rate = penetration_rate - speed.ufl(t=ctx.time)
+        return self.stiffness * (ufl.dot(self.gap_levels.base, ctx.normal)
+                                 + ctx.dt * penetration_rate)
+
+    def traction(self):
+        return -self.normal_pressure() * self.ctx.normal
+
+    def terms(self):
+        ctx = self.ctx
+        return {f"wall_normal:{self.name}":
+                self.normal_pressure() * ufl.dot(ctx.w, ctx.normal) * ctx.ds(self.name)}
+
+    # --- nodal values for the wall stations ----------------------------------------------
+    def _nodal(self, function):
+        return function.x.array.reshape(-1, _gdim(self.ctx))[self.nodes]
+
+    def station_values(self) -> dict:
+        """Per owned wall node: coordinates, normal, p_n and wall-frame velocity."""
+        n = self._nodal(self.nodal_normal)
+        tangent = up_the_wall(n)
+        gap, v = self._nodal(self.normal_gap), self._nodal(self.ctx.v)
+        stiffness = float(self.stiffness.value)
+        xyz = self.ctx.V.tabulate_dof_coordinates()[self.nodes]
+        heights = {"z": xyz[:, 2]} if n.shape[1] == 3 else {}
+        return {"x": xyz[:, 0], "y": xyz[:, 1], **heights, "normal": n, "tangent": tangent,
+                "p_n": stiffness * np.einsum("ij,ij->i", gap, n),
+                "tau": np.zeros(len(self.nodes)), "slip": np.zeros(len(self.nodes), bool),
+                "v_n": np.einsum("ij,ij->i", v, n), "v_t": np.einsum("ij,ij->i", v, tangent)}
+
+    def _advance_gap(self):
+        """g = g_base + dt v.n at the owned wall nodes (then shared with the ghosts)."""
+        n = self._nodal(self.nodal_normal)
+        v = self._nodal(self.ctx.v)
+        dt = float(self.ctx.dt.value)
+        speed = float(self.wall_speed.numpy(t=float(self.ctx.time.value)))
+        values = self.normal_gap.x.array.reshape(-1, _gdim(self.ctx))
+        base = self._nodal(self.gap_levels.base)
+        gap = np.einsum("ij,ij->i", base, n) + dt * (np.einsum("ij,ij->i", v, n) - speed)
+        values[self.nodes] = gap[:, None] * n
+        self.normal_gap.x.scatter_forward()
+
+    def commit(self):
+        self._advance_gap()
+
+    def state(self):
+        return {"normal_gap": self.normal_gap.x.array.copy()}
+
+    def levels(self):
+        return [self.gap_levels]
+
+    def load_state(self, state):
+        if "normal_gap" in state:
+            self.normal_gap.x.array[:] = state["normal_gap"]
+
+
+# Squared trial tractions below TIE_FLOOR E^2 count as zero (a tie, see friction_traction).
+TIE_FLOOR = 1e-24
+
+
+class FrictionWall(SlipWall):
+    """SlipWall plus Coulomb friction with an elastic-stick predictor (see module doc)."""
+
+    def __init__(self, name, spec, ctx, penalty: float):
+        super().__init__(name, spec, ctx, penalty)
+        self.mu_w = spec.mu_w
+        # A wall without friction is a SlipWall (pruning.py); one kept with mu_w = 0
+        # (prune=False) has its coefficient as a Constant, which UFL cannot fold away.
+        self._mu_w_form = spec.mu_w if spec.mu_w > 0 else ctx.constant(0.0)
+        self.friction_history = dolfinx.fem.Function(ctx.V)  # committed t_t at the wall nodes
+        self.friction_levels = Levels(self.friction_history, ctx.two_levels,
+                                      f"{name}/friction_history")
+        self.tie_direction = dolfinx.fem.Function(ctx.V)  # the slip branch taken at ties
+        self._ties = None
+        self._slipping = np.zeros(len(self.nodes), bool)
+
+    def friction_traction(self):
+        """The returned tangential traction at the quadrature points (UFL)."""
+        ctx = self.ctx
+        n = ctx.normal
+        history = self.friction_levels.base
+
+        def tangential(a):
+            return a - ufl.dot(a, n) * n
+
+        trial = tangential(history) - self.stiffness * ctx.dt * tangential(ctx.v)
+        p_n = self.normal_pressure()
+        # Written with ge() rather than max_value so that an unloaded wall (p_n = 0, as at the
+        # start of filling) still linearises the friction's growth with the pressure.
+        limit = self._mu_w_form * ufl.conditional(ufl.ge(p_n, 0.0), p_n, 0.0)
+        squared = ufl.dot(trial, trial)
+        # The floor keeps the slip branch's derivative finite where the trial vanishes.
+        magnitude = ufl.sqrt(squared + TIE_FLOOR * ctx.E ** 2)
+        returned = ufl.conditional(ufl.gt(magnitude, limit), limit * trial / magnitude, trial)
+        # A tie (trial and limit both zero: an unloaded wall at rest, the first iterate of a
+        # fill) has value zero on either branch but no derivative: the return is positively
+        # homogeneous there, so which branch is right depends on the solution. The branch is
+        # the one the step's elastic predictor picks (`choose_tie_branches`): slip along
+        # `tie_direction` where the predicted trial exceeds the predicted limit, stick
+        # (tie_direction = 0) where it does not (a body at rest below the friction angle).
+        slip_tie = ufl.gt(ufl.dot(self.tie_direction, self.tie_direction), 0.5)
+        at_tie = ufl.conditional(slip_tie, limit * self.tie_direction, trial)
+        return ufl.conditional(ufl.le(squared, TIE_FLOOR * ctx.E ** 2), at_tie, returned)
+
+    def _tie_mask(self) -> np.ndarray:
+        """Wall nodes whose trial traction and limit both vanish at the current v."""
+        trial, limit = self._nodal_trial()
+        floor = TIE_FLOOR * self.ctx.E ** 2
+        return (np.einsum("ij,ij->i", trial, trial) <= floor) & (limit ** 2 <= floor)
+
+    def tie_counts(self) -> tuple[int, int]:
+        """(wall nodes at a tie at the current iterate, wall nodes), over all ranks. A wall
+        kept with mu_w = 0 (prune=False) counts as none, as the SlipWall it is pruned to, so
+        that both take the same path (the solver's start from rest)."""
+        if self.mu_w == 0:
+            return 0, 0
+        comm = self.ctx.mesh.comm
+        return comm.allreduce(int(self._tie_mask().sum())), comm.allreduce(len(self.nodes))
+
+    def mark_ties(self) -> None:
+        """Remember the ties of the step's first iterate (before the predictor moves v)."""
+        self._ties = self._tie_mask()
+
+    def choose_tie_branches(self, predicted: bool) -> None:
+        """At the remembered ties: slip along the predicted trial where the prediction (v
+        now holds the elastic predictor) slides, stick elsewhere; `predicted = False`
+        resets every tie to stick (the elastic branch) for the predictor itself."""
+        values = self.tie_direction.x.array.reshape(-1, _gdim(self.ctx))
+        values[:] = 0.0
+        if predicted and self._ties is not None:
+            trial, limit = self._nodal_trial()
+            magnitude = np.linalg.norm(trial, axis=1)
+            slide = self._ties & (magnitude > limit) & (magnitude > 0)
+            values[self.nodes[slide]] = trial[slide] / magnitude[slide, None]
+        self.tie_direction.x.scatter_forward()
+
+    def traction(self):
+        return super().traction() + self.friction_traction()
+
+    def terms(self):
+        terms = super().terms()
+        terms[f"wall_friction:{self.name}"] = (
+            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name, nodal=True))
+        return terms
+
+    def traction_form(self, direction):
+        """The wall's normal push with its own rule, the friction with the nodal one."""
+        normal_part = ufl.dot(SlipWall.traction(self), direction) * self.ctx.ds(self.name)
+        return normal_part + ufl.dot(self.friction_traction(), direction) * self.ctx.ds(
+            self.name, nodal=True)
+
+    def _nodal_trial(self):
+        """(trial traction, limit mu_w max(p_n, 0)) at the owned wall nodes, for the current
+        v and the step's base history (the committed one in backward Euler)."""
+        ctx = self.ctx
+        n = self._nodal(self.nodal_normal)
+        stiffness = float(self.stiffness.value)
+        dt = float(ctx.dt.value)
+        gap, v = self._nodal(self.gap_levels.base), self._nodal(ctx.v)
+        speed = float(self.wall_speed.numpy(t=float(ctx.time.value)))
+        p_n = stiffness * (np.einsum("ij,ij->i", gap + dt * v, n) - dt * speed)
+
+        def tangential(a):
+            return a - np.einsum("ij,ij->i", a, n)[:, None] * n
+
+        trial = tangential(self._nodal(self.friction_levels.base)) \
+            - stiffness * dt * tangential(v)
+        return trial, self.mu_w * np.maximum(p_n, 0.0)
+
+    def _nodal_return(self):
+        """The friction return at the wall nodes, from the converged v and the history."""
+        trial, limit = self._nodal_trial()
+        magnitude = np.linalg.norm(trial, axis=1)
+        slipping = magnitude > limit
+        scale = np.ones_like(magnitude)
+        scale[slipping] = limit[slipping] / magnitude[slipping]
+        return trial * scale[:, None], slipping
+
+    def commit(self):
+        """The friction return reads the gap of the step's start, so it goes first."""
+        returned, self._slipping = self._nodal_return()
+        values = self.friction_history.x.array.reshape(-1, _gdim(self.ctx))
+        values[:] = 0.0
+        values[self.nodes] = returned
+        self.friction_history.x.scatter_forward()
+        super().commit()
+
+    def state(self):
+        return {**super().state(), "friction_history": self.friction_history.x.array.copy(),
+                "slipping": self._slipping.copy()}
+
+    def levels(self):
+        return [*super().levels(), self.friction_levels]
+
+    def load_state(self, state):
+        super().load_state(state)
+        if "friction_history" in state:
+            self.friction_history.x.array[:] = state["friction_history"]
+            self._slipping[:] = state["slipping"]
+
+    def station_values(self):
+        values = super().station_values()
+        traction = self._nodal(self.friction_history)
+        values["tau"] = np.einsum("ij,ij->i", traction, values["tangent"])
+        values["slip"] = self._slipping.copy()
+        return values
