@@ -173,7 +173,7 @@ kind = "traction"
 @pytest.mark.parametrize("shape, hopper, bottom", [("round", "converging", "hopper_wall"),
                                                     ("rectangular", "flat", "floor")])
 def test_a_3d_silo_scene_reads_and_its_curved_or_edged_walls_are_refused(
-        tmp_path, run_cli, shape, hopper, bottom):
+        tmp_path, run_cli, comm, shape, hopper, bottom):
     """geometry.model = "3d" is a Silo3D whose roles are its boundaries' names, written back
     as it was read. Its walls are curved (round) or meet at edges (a square bin's corners),
     which the walls' nodal history cannot carry yet: the run stops before it writes
@@ -186,10 +186,12 @@ def test_a_3d_silo_scene_reads_and_its_curved_or_edged_walls_are_refused(
     assert isinstance(scene.geometry, Silo3D) and scene.geometry.shape == shape
     assert scene.roles() == {r: r for r in ("bin_wall", bottom, "outlet", "top")}
     assert scene_from_dict(tomllib.loads(scene.to_toml())).geometry == scene.geometry
+    if comm.size > 1:
+        pytest.skip("runs its own process")
     path = tmp_path / "silo.toml"
     path.write_text(text)
     status, out, err = run_cli(path, "-o", tmp_path / "out")
-    assert status == 2
+    assert status == 2, (out, err)
     lines = [line for line in (out + err).splitlines() if line.strip()]
     assert lines == [lines[-1]] and lines[-1].startswith("error: boundaries.bin_wall:"), lines
     assert sorted(p.name for p in tmp_path.iterdir()) == ["silo.toml"]
