@@ -150,13 +150,20 @@ def test_box_held_by_friction_stays_at_rest(shared_dir, comm):
     assert max(abs(r["v_t"]) for r in wall) < 1e-12
 
 
+# The square bin's fill: an elastic fill, as Janssen's K = nu / (1 - nu) assumes.
+MATERIAL = "elastic"
 SILO_3D = """name = "silo_3d"
 [geometry]
 model = "3d"
 shape = "{shape}"
 hopper = "{hopper}"
 fill_height = 1.0
-mesh_size = 0.2
+mesh_size = {size}
+[material]
+model = "{material}"
+[output]
+xdmf = false
+figures = false
 [boundaries.bin_wall]
 kind = "friction"
 mu_w = 0.4
@@ -170,21 +177,19 @@ kind = "traction"
 """
 
 
-@pytest.mark.parametrize("shape, hopper, bottom", [("round", "converging", "hopper_wall"),
-                                                    ("rectangular", "flat", "floor")])
-def test_a_3d_silo_scene_reads_and_its_curved_or_edged_walls_are_refused(
-        tmp_path, run_cli, comm, shape, hopper, bottom):
+def test_a_round_3d_silo_scene_reads_and_its_curved_walls_are_refused(tmp_path, run_cli, comm):
     """geometry.model = "3d" is a Silo3D whose roles are its boundaries' names, written back
-    as it was read. Its walls are curved (round) or meet at edges (a square bin's corners),
-    which the walls' nodal history cannot carry yet: the run stops before it writes
-    anything, with one line naming the wall and exit status 2."""
+    as it was read. A round silo's walls are curved, whose faceted normals would lock the
+    flow along them: the run stops before it writes anything, with one line naming the
+    wall and exit status 2."""
     from hopper_fenicsx.scene.geometry_3d import Silo3D
     from hopper_fenicsx.scene.spec import scene_from_dict
     import tomllib
-    text = SILO_3D.format(shape=shape, hopper=hopper, bottom=bottom)
+    text = SILO_3D.format(shape="round", hopper="converging", bottom="hopper_wall",
+                          size=0.2, material="elastic")
     scene = scene_from_dict(tomllib.loads(text))
-    assert isinstance(scene.geometry, Silo3D) and scene.geometry.shape == shape
-    assert scene.roles() == {r: r for r in ("bin_wall", bottom, "outlet", "top")}
+    assert isinstance(scene.geometry, Silo3D) and scene.geometry.shape == "round"
+    assert scene.roles() == {r: r for r in ("bin_wall", "hopper_wall", "outlet", "top")}
     assert scene_from_dict(tomllib.loads(scene.to_toml())).geometry == scene.geometry
     if comm.size > 1:
         pytest.skip("runs its own process")
@@ -195,3 +200,32 @@ def test_a_3d_silo_scene_reads_and_its_curved_or_edged_walls_are_refused(
     lines = [line for line in (out + err).splitlines() if line.strip()]
     assert lines == [lines[-1]] and lines[-1].startswith("error: boundaries.bin_wall:"), lines
     assert sorted(p.name for p in tmp_path.iterdir()) == ["silo.toml"]
+
+
+def test_a_square_bin_fills_as_janssen_says(shared_dir, comm):
+    """A 1 m square bin on a flat floor, filled 1 m deep (default loading: gravity ramped
+    over 1 s, quasi-static), walls mu_w = 0.4: its walls' facet-mean pressure, averaged over
+    each depth band of the faces away from the corner lines, against Janssen with
+    A/U = a/4 and K = nu / (1 - nu); the corners' edges keep the walls' history per facet,
+    and the fill is in equilibrium."""
+    import tomllib
+    from hopper_fenicsx.scene.spec import scene_from_dict
+    from hopper_fenicsx.silo.references import janssen_pressure
+    scene = scene_from_dict(tomllib.loads(SILO_3D.format(
+        shape="rectangular", hopper="flat", bottom="floor", size=0.15, material=MATERIAL)))
+    result = run_scene(scene, shared_dir / "square-bin", comm, quiet=True)
+    assert result.summary["equilibrium_error"] < 1e-3
+    rows = [r for r in read_csv(result.directory / "wall_pressure.csv")
+            if r["wall"] == "bin_wall"]
+    x, y, z, p = (np.array([r[k] for r in rows]) for k in ("x", "y", "z", "p_n_facet"))
+    half = 0.5
+    along = np.where(np.abs(np.abs(x) - half) < 1e-9, np.abs(y), np.abs(x))
+    away = half - along > 0.15  # from the corner lines
+    depth = z.max() - z
+    material = scene.material
+    K = material.lateral_pressure_ratio
+    for band in np.linspace(0.25, 0.75, 5):
+        near = away & (np.abs(depth - band) < 0.075)
+        assert near.sum() >= 8
+        expected = janssen_pressure(band, material.rho, 9.81, 0.25, 0.4, K)
+        assert np.mean(p[near]) == pytest.approx(expected, rel=0.10), band

@@ -62,18 +62,22 @@ def state(problem) -> tuple[dict, dict]:
            "stress_n": on_points(problem.stress_n.x.array)}
     for name, function in problem.material.output_fields().items():
         out[f"material/{name}"] = on_points(function.x.array)
-    for boundary in problem.boundaries:
+    for boundary in problem.boundaries:  # a wall's history (walls.SlipWall.checkpoint_rows)
         for name, values in boundary.state().items():
-            values = np.array(values)
-            if len(values) == len(nodes) * gdim:
-                out[f"boundary/{boundary.name}/{name}"] = on_nodes(values)
-            else:  # per owned wall node (e.g. which nodes slip)
-                out[f"boundary/{boundary.name}/{name}"] = (
-                    values.reshape(-1, 1), nodes[boundary.nodes], len(boundary.nodes))
+            out[f"boundary/{boundary.name}/{name}"] = boundary.checkpoint_rows(
+                np.array(values), nodes)
+    owners = {id(level.committed): b for b in problem.boundaries for level in b.levels()}
     for level in problem.levels:  # a two-level scheme's x^(n-1) (model.time_scheme)
-        if level.previous is not None:
-            on = on_points if level.committed.function_space is Q else on_nodes
-            out[f"previous/{level.name}"] = on(level.previous.x.array)
+        if level.previous is None:
+            continue
+        values = level.previous.x.array
+        if level.committed.function_space is Q:
+            out[f"previous/{level.name}"] = on_points(values)
+        elif id(level.committed) in owners:
+            out[f"previous/{level.name}"] = owners[id(level.committed)].checkpoint_rows(
+                np.array(values), nodes)
+        else:
+            out[f"previous/{level.name}"] = on_nodes(values)
     scalars = {"load_rate": problem.load_rate, "cfl_per_second": problem.cfl_per_second,
                "pruned": int(problem.plan.prune), "dt_previous": problem.dt_previous}
     return out, scalars

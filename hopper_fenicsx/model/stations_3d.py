@@ -100,8 +100,11 @@ class WallStations3D:
         total = np.zeros_like(values)
         area = np.zeros(len(points))
         for nodes, weights, facet_area in facets:
-            members = [index[key] for key in _rounded(nodes, scale)]
-            mean = weights @ values[members]
+            # The stations are the nodes the rule weighs (walls.SlipWall.station_values).
+            pairs = [(index[key], w) for key, w in zip(_rounded(nodes, scale), weights)
+                     if key in index and w > 0]
+            members = [i for i, _ in pairs]
+            mean = np.array([w for _, w in pairs]) @ values[members] / sum(w for _, w in pairs)
             total[members] += facet_area * mean
             area[members] += facet_area
         return total / np.maximum(area, 1e-300)[:, None]

@@ -10,11 +10,11 @@ from __future__ import annotations
 import dolfinx.fem
 import numpy as np
 import ufl
-from mpi4py import MPI
 from petsc4py import PETSc
 
 from hopper_fenicsx.model.boundary_base import Boundary, _boundary_dofs, _facet_dim, _facets, _gdim
 from hopper_fenicsx.model.time_scheme import Levels
+from hopper_fenicsx.model.wall_entries import wall_entries
 from hopper_fenicsx.scene.expressions import constant_or_parse
 
 
@@ -38,6 +38,11 @@ def up_the_wall(n: np.ndarray) -> np.ndarray:
     return tangent / np.where(norms > 0, norms, 1.0)[:, None]
 
 
+# The plane faces a 3-D wall may have (SlipWall._check_plane_faces): a box's, a pyramid's
+# and an octagonal bin's, and far below the dozens a round wall's facets face.
+MAX_WALL_FACES = 12
+
+
 class SlipWall(Boundary):
     """v.n = 0 by a penalty on the accumulated normal displacement; no friction."""
 
@@ -56,9 +61,14 @@ class SlipWall(Boundary):
         self.nodal_normal = self._nodal_normal()
         dofs = _boundary_dofs(ctx, name)
         self.nodes = dofs[dofs < ctx.V.dofmap.index_map.size_local]  # owned wall nodes
-        # g n at the wall nodes (zero elsewhere): the accumulated normal displacement g
-        # times the wall's nodal normal, so that g n . n_facet = g on the wall's facets.
-        self.normal_gap = dolfinx.fem.Function(ctx.V, name=f"{name}_normal_gap")
+        # Where the history lives (model.wall_entries): the wall's nodes, or in 3-D each
+        # facet's own nodes.
+        self.entries = wall_entries(ctx, name, self.nodes, self.nodal_normal)
+        if _gdim(ctx) == 3:
+            self._check_plane_faces()
+        # g n at the entries (zero elsewhere): the accumulated normal displacement g times
+        # the entry's normal, so that g n . n_facet = g on the wall's facets.
+        self.normal_gap = dolfinx.fem.Function(self.entries.space, name=f"{name}_normal_gap")
         self.gap_levels = Levels(self.normal_gap, ctx.two_levels, f"{name}/normal_gap")
         # The wall's prescribed speed along its outward normal (0 for a symmetry line),
         # parsed once: the residual's UFL and every commit read it.
@@ -75,7 +85,6 @@ class SlipWall(Boundary):
             return self._lumped_normal(ctx.V)
         from hopper_fenicsx.platform import compat
         lumped = self._lumped_normal(compat.vector_space(ctx.mesh, 1), normalise=False)
-        self._check_planar(lumped)
         if ctx.velocity_degree == 1:
             return self._lumped_normal(ctx.V)
         normal = dolfinx.fem.Function(ctx.V)
@@ -88,22 +97,21 @@ class SlipWall(Boundary):
         values[norms > 0] /= norms[norms > 0, None]
         return normal
 
-    def _check_planar(self, lumped) -> None:
-        """A 3-D wall must be plane: its history is one gap and one traction per node along
-        the node's mean normal, which a curved wall's or an edge's facets, each with its own
-        normal, do not share (a round silo's fill was out of equilibrium by 17% of its
-        weight, a square bin's by 2%). Refused until the history is the facets' own
-        (docs/three-d.md)."""
-        values = lumped.x.array.reshape(-1, _gdim(self.ctx))
-        norms = np.linalg.norm(values, axis=1)
-        on_wall = norms > 0
-        # The mean of unit normals is shorter than 1 unless they all agree.
-        local = float(norms[on_wall].min(initial=1.0))
-        if self.ctx.mesh.comm.allreduce(local, op=MPI.MIN) < 1.0 - 1e-9:
+    def _check_plane_faces(self) -> None:
+        """A 3-D wall must be made of plane faces (a square bin's four, a pyramid's): on a
+        faceted curved wall the penalty holds each facet's own normal velocity to zero, and
+        their tilts lock the flow along the wall (a round silo's frictionless bin wall
+        carried 60% of the fill's weight). Refused until curved walls are (docs/three-d.md)."""
+        normals = np.round(self.entries.normals, 6) + 0.0
+        local = np.unique(normals, axis=0) if len(normals) else np.zeros((0, 3))
+        gathered = self.ctx.mesh.comm.allgather(local)
+        planes = np.unique(np.vstack(gathered), axis=0) if gathered else local
+        if len(planes) > MAX_WALL_FACES:
             from hopper_fenicsx.errors import SceneError
-            raise SceneError(f"boundaries.{self.name}", "a 3-D wall must be plane for now: "
-                             "this one is curved or has an edge (its facets' normals differ; "
-                             "docs/three-d.md, 'What is not 3-D yet')")
+            raise SceneError(f"boundaries.{self.name}", f"a 3-D wall must be made of at most "
+                             f"{MAX_WALL_FACES} plane faces for now; this one's facets face "
+                             f"{len(planes)} ways (a curved wall; docs/three-d.md, 'What is "
+                             "not 3-D yet')")
 
     def _lumped_normal(self, space, normalise: bool = True):
         ctx = self.ctx
@@ -151,35 +159,63 @@ class SlipWall(Boundary):
         return function.x.array.reshape(-1, _gdim(self.ctx))[self.nodes]
 
     def station_values(self) -> dict:
-        """Per owned wall node: coordinates, normal, p_n and wall-frame velocity."""
+        """Per station (owned wall node): coordinates, normal, p_n, the friction's tau and
+        slip, and the wall-frame velocity."""
+        return self._weighed_nodes(self._node_values())
+
+    def _node_values(self) -> dict:
+        """Per owned wall node (p_n of a 3-D wall: the mean of its facets' at the node)."""
         n = self._nodal(self.nodal_normal)
         tangent = up_the_wall(n)
-        gap, v = self._nodal(self.normal_gap), self._nodal(self.ctx.v)
-        stiffness = float(self.stiffness.value)
+        v = self._nodal(self.ctx.v)
+        entries = self.entries
+        p_n = entries.per_node(float(self.stiffness.value) * np.einsum(
+            "ij,ij->i", entries.get(self.normal_gap), entries.normals))
         xyz = self.ctx.V.tabulate_dof_coordinates()[self.nodes]
         heights = {"z": xyz[:, 2]} if n.shape[1] == 3 else {}
-        return {"x": xyz[:, 0], "y": xyz[:, 1], **heights, "normal": n, "tangent": tangent,
-                "p_n": stiffness * np.einsum("ij,ij->i", gap, n),
+        values = {"x": xyz[:, 0], "y": xyz[:, 1], **heights, "normal": n, "tangent": tangent,
+                "p_n": p_n,
                 "tau": np.zeros(len(self.nodes)), "slip": np.zeros(len(self.nodes), bool),
                 "v_n": np.einsum("ij,ij->i", v, n), "v_t": np.einsum("ij,ij->i", v, tangent)}
+        return values
+
+    def _weighed_nodes(self, values: dict) -> dict:
+        """A 3-D wall's stations are the nodes its friction rule weighs (a P2 wall's
+        mid-sides): a P2 vertex carries neither friction nor a share of a uniform pressure,
+        so what its history holds is no wall pressure."""
+        if _gdim(self.ctx) == 2:
+            return values
+        keep = self.entries.per_node(self.entries.active, reduce="any")
+        return {k: v[keep] for k, v in values.items()}
 
     def _advance_gap(self):
-        """g = g_base + dt v.n at the owned wall nodes (then shared with the ghosts)."""
-        n = self._nodal(self.nodal_normal)
-        v = self._nodal(self.ctx.v)
+        """g = g_base + dt v.n at the entries (then shared with the ghosts)."""
+        entries = self.entries
+        n, v = entries.normals, entries.v()
         dt = float(self.ctx.dt.value)
         speed = float(self.wall_speed.numpy(t=float(self.ctx.time.value)))
-        values = self.normal_gap.x.array.reshape(-1, _gdim(self.ctx))
-        base = self._nodal(self.gap_levels.base)
+        base = entries.get(self.gap_levels.base)
         gap = np.einsum("ij,ij->i", base, n) + dt * (np.einsum("ij,ij->i", v, n) - speed)
-        values[self.nodes] = gap[:, None] * n
-        self.normal_gap.x.scatter_forward()
+        entries.set(self.normal_gap, gap[:, None] * n)
 
     def commit(self):
         self._advance_gap()
 
     def state(self):
         return {"normal_gap": self.normal_gap.x.array.copy()}
+
+    def checkpoint_rows(self, values: np.ndarray, nodes: np.ndarray):
+        """(rows, their points, how many this rank owns) of one of state()'s arrays, for
+        the checkpoint (model.state): on V's nodes, on the 3-D history's own points, or
+        one row per entry (`nodes`: V's node coordinates)."""
+        gdim = _gdim(self.ctx)
+        points = self.entries.points()
+        if len(values) == len(nodes) * gdim and points is None:
+            return values.reshape(len(nodes), -1), nodes, self.ctx.V.dofmap.index_map.size_local
+        if points is not None and len(values) == len(points[0]) * gdim:
+            return values.reshape(len(points[0]), -1), *points
+        where = nodes[self.nodes] if points is None else points[0][self.entries.blocks]
+        return values.reshape(-1, 1), where, len(where)
 
     def levels(self):
         return [self.gap_levels]
@@ -202,12 +238,13 @@ class FrictionWall(SlipWall):
         # A wall without friction is a SlipWall (pruning.py); one kept with mu_w = 0
         # (prune=False) has its coefficient as a Constant, which UFL cannot fold away.
         self._mu_w_form = spec.mu_w if spec.mu_w > 0 else ctx.constant(0.0)
-        self.friction_history = dolfinx.fem.Function(ctx.V)  # committed t_t at the wall nodes
+        space = self.entries.space
+        self.friction_history = dolfinx.fem.Function(space)  # committed t_t at the entries
         self.friction_levels = Levels(self.friction_history, ctx.two_levels,
                                       f"{name}/friction_history")
-        self.tie_direction = dolfinx.fem.Function(ctx.V)  # the slip branch taken at ties
+        self.tie_direction = dolfinx.fem.Function(space)  # the slip branch taken at ties
         self._ties = None
-        self._slipping = np.zeros(len(self.nodes), bool)
+        self._slipping = np.zeros(len(self.entries.blocks), bool)
 
     def friction_traction(self):
         """The returned tangential traction at the quadrature points (UFL)."""
@@ -238,7 +275,7 @@ class FrictionWall(SlipWall):
         return ufl.conditional(ufl.le(squared, TIE_FLOOR * ctx.E ** 2), at_tie, returned)
 
     def _tie_mask(self) -> np.ndarray:
-        """Wall nodes whose trial traction and limit both vanish at the current v."""
+        """Entries (wall nodes) whose trial traction and limit both vanish at the current v."""
         trial, limit = self._nodal_trial()
         floor = TIE_FLOOR * self.ctx.E ** 2
         return (np.einsum("ij,ij->i", trial, trial) <= floor) & (limit ** 2 <= floor)
@@ -250,7 +287,8 @@ class FrictionWall(SlipWall):
         if self.mu_w == 0:
             return 0, 0
         comm = self.ctx.mesh.comm
-        return comm.allreduce(int(self._tie_mask().sum())), comm.allreduce(len(self.nodes))
+        return (comm.allreduce(int(self._tie_mask().sum())),
+                comm.allreduce(len(self.entries.blocks)))
 
     def mark_ties(self) -> None:
         """Remember the ties of the step's first iterate (before the predictor moves v)."""
@@ -260,14 +298,13 @@ class FrictionWall(SlipWall):
         """At the remembered ties: slip along the predicted trial where the prediction (v
         now holds the elastic predictor) slides, stick elsewhere; `predicted = False`
         resets every tie to stick (the elastic branch) for the predictor itself."""
-        values = self.tie_direction.x.array.reshape(-1, _gdim(self.ctx))
-        values[:] = 0.0
+        values = np.zeros((len(self.entries.blocks), _gdim(self.ctx)))
         if predicted and self._ties is not None:
             trial, limit = self._nodal_trial()
             magnitude = np.linalg.norm(trial, axis=1)
             slide = self._ties & (magnitude > limit) & (magnitude > 0)
-            values[self.nodes[slide]] = trial[slide] / magnitude[slide, None]
-        self.tie_direction.x.scatter_forward()
+            values[slide] = trial[slide] / magnitude[slide, None]
+        self.entries.set(self.tie_direction, values, clear=True, part="tangential")
 
     def traction(self):
         return super().traction() + self.friction_traction()
@@ -285,25 +322,25 @@ class FrictionWall(SlipWall):
             self.name, nodal=True)
 
     def _nodal_trial(self):
-        """(trial traction, limit mu_w max(p_n, 0)) at the owned wall nodes, for the current
-        v and the step's base history (the committed one in backward Euler)."""
-        ctx = self.ctx
-        n = self._nodal(self.nodal_normal)
+        """(trial traction, limit mu_w max(p_n, 0)) at the entries, for the current v and the
+        step's base history (the committed one in backward Euler)."""
+        ctx, entries = self.ctx, self.entries
+        n = entries.normals
         stiffness = float(self.stiffness.value)
         dt = float(ctx.dt.value)
-        gap, v = self._nodal(self.gap_levels.base), self._nodal(ctx.v)
+        gap, v = entries.get(self.gap_levels.base), entries.v()
         speed = float(self.wall_speed.numpy(t=float(ctx.time.value)))
         p_n = stiffness * (np.einsum("ij,ij->i", gap + dt * v, n) - dt * speed)
 
         def tangential(a):
             return a - np.einsum("ij,ij->i", a, n)[:, None] * n
 
-        trial = tangential(self._nodal(self.friction_levels.base)) \
+        trial = tangential(entries.get(self.friction_levels.base)) \
             - stiffness * dt * tangential(v)
         return trial, self.mu_w * np.maximum(p_n, 0.0)
 
     def _nodal_return(self):
-        """The friction return at the wall nodes, from the converged v and the history."""
+        """The friction return at the entries, from the converged v and the history."""
         trial, limit = self._nodal_trial()
         magnitude = np.linalg.norm(trial, axis=1)
         slipping = magnitude > limit
@@ -314,10 +351,7 @@ class FrictionWall(SlipWall):
     def commit(self):
         """The friction return reads the gap of the step's start, so it goes first."""
         returned, self._slipping = self._nodal_return()
-        values = self.friction_history.x.array.reshape(-1, _gdim(self.ctx))
-        values[:] = 0.0
-        values[self.nodes] = returned
-        self.friction_history.x.scatter_forward()
+        self.entries.set(self.friction_history, returned, clear=True, part="tangential")
         super().commit()
 
     def state(self):
@@ -333,9 +367,19 @@ class FrictionWall(SlipWall):
             self.friction_history.x.array[:] = state["friction_history"]
             self._slipping[:] = state["slipping"]
 
-    def station_values(self):
-        values = super().station_values()
-        traction = self._nodal(self.friction_history)
-        values["tau"] = np.einsum("ij,ij->i", traction, values["tangent"])
-        values["slip"] = self._slipping.copy()
+    def _node_values(self):
+        values = super()._node_values()
+        entries = self.entries
+        traction = entries.get(self.friction_history)
+        if _gdim(self.ctx) == 2:
+            values["tau"] = np.einsum("ij,ij->i", traction, values["tangent"])
+            values["slip"] = self._slipping.copy()
+            return values
+        # 3-D: each facet's traction along its own meridian, averaged at the node.
+        along = np.einsum("ij,ij->i", traction, up_the_wall(entries.normals))
+        values["tau"] = entries.per_node(along)
+        # A station slips where most of its facets do (each facet returns its own traction).
+        slipping = entries.per_node(self._slipping & entries.active)
+        weighed = entries.per_node(entries.active)
+        values["slip"] = slipping > 0.5 * np.maximum(weighed, 1e-300)
         return values
