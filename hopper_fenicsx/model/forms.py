@@ -46,10 +46,19 @@ NODAL_TRIANGLE_RULES = {
     1: ([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]], [1.0 / 6.0] * 3),
     2: ([[0.5, 0.5], [0.0, 0.5], [0.5, 0.0]], [1.0 / 6.0] * 3),
 }
+# A curved 3-D wall's rule (`nodal="lumped"`): every P_k node, weighed by the diagonal of
+# the triangle's mass matrix scaled to its area (HRZ lumping; P2: vertices 1/19, mid-sides
+# 16/57 of it). A curved wall holds each node's velocity along the node's own normal, which
+# needs every node weighed (a P2 vertex left out is free to move through the wall).
+LUMPED_TRIANGLE_RULES = {
+    1: NODAL_TRIANGLE_RULES[1],
+    2: ([[0.0, 0.0], [1.0, 0.0], [0.0, 1.0], [0.5, 0.5], [0.0, 0.5], [0.5, 0.0]],
+        [0.5 / 19.0] * 3 + [0.5 * 16.0 / 57.0] * 3),
+}
 
 
 def facet_quadrature_metadata(velocity_degree: int, gdim: int = 2,
-                              nodal: bool = False) -> dict:
+                              nodal: bool | str = False) -> dict:
     """Boundary integrals use the Gauss-Lobatto rule whose points are the P_k nodes of the
     facet (Simpson for P2, trapezoid for P1).
 
@@ -62,10 +71,12 @@ def facet_quadrature_metadata(velocity_degree: int, gdim: int = 2,
     traction right with positive weights (the vertices' consistent share is zero), so there
     the normal penalty uses the Gauss rule of degree 2k, and the friction (`nodal`) the rule
     on the nodes that carry a P_k traction's resultant, NODAL_TRIANGLE_RULES: its return is
-    then the nodal history's, as in 2-D (docs/three-d.md).
+    then the nodal history's, as in 2-D (docs/three-d.md). A curved wall (`nodal="lumped"`)
+    integrates both on LUMPED_TRIANGLE_RULES.
     """
     if gdim == 3 and nodal:
-        points, weights = NODAL_TRIANGLE_RULES[velocity_degree]
+        rules = LUMPED_TRIANGLE_RULES if nodal == "lumped" else NODAL_TRIANGLE_RULES
+        points, weights = rules[velocity_degree]
         # Tuples, not arrays: UFL hashes the metadata through str().
         return {"quadrature_rule": "custom", "quadrature_degree": 2,
                 "quadrature_points": tuple(map(tuple, points)),
@@ -203,7 +214,7 @@ class FormContext:
             "dx", domain=self.mesh,
             metadata={"quadrature_degree": degree, "quadrature_scheme": "default"}))
 
-    def ds(self, name: str, weighted: bool = True, nodal: bool = False):
+    def ds(self, name: str, weighted: bool = True, nodal: bool | str = False):
         """The named boundary's measure; `weighted=False`: without r, for its geometry
         (length, normal), which an axis at r = 0 has too; `nodal`: the friction's rule
         (the same one in 2-D, facet_quadrature_metadata)."""

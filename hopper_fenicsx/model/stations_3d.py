@@ -15,6 +15,8 @@ from __future__ import annotations
 import dolfinx.fem
 import numpy as np
 
+from hopper_fenicsx.model.forms import LUMPED_TRIANGLE_RULES
+
 # Columns of a station's row besides "time" and "wall" (outputs.io.WALL_COLUMNS_3D).
 _NODAL = ("x", "y", "z", "p_n", "tau", "v_n", "v_t", "slip")
 
@@ -24,10 +26,11 @@ def _rounded(points: np.ndarray, scale: float) -> list:
     return [tuple(p) for p in np.round(points / (1e-9 * scale)).astype(np.int64)]
 
 
-def facet_rule(points: np.ndarray) -> np.ndarray:
+def facet_rule(points: np.ndarray, lumped: bool = False) -> np.ndarray:
     """The weights (summing to 1) of a triangle's nodes, `points` (3 or 6, 3): the rule
     whose points are the P_k nodes and which integrates P_k exactly. A node that is the
-    midpoint of two others is a mid-side node (1/3 each on P2, its vertices 0)."""
+    midpoint of two others is a mid-side node (1/3 each on P2, its vertices 0). `lumped`:
+    a curved wall's rule, forms.LUMPED_TRIANGLE_RULES."""
     if len(points) == 3:
         return np.full(3, 1.0 / 3.0)
     scale = np.ptp(points, axis=0).max()
@@ -38,6 +41,9 @@ def facet_rule(points: np.ndarray) -> np.ndarray:
             mids |= gap < 1e-9 * scale
     if mids.sum() != 3:
         raise ValueError(f"a P2 triangle has 3 mid-side nodes, found {int(mids.sum())}")
+    if lumped:
+        weights = 2.0 * np.array(LUMPED_TRIANGLE_RULES[2][1])
+        return np.where(mids, weights[3], weights[0])
     return np.where(mids, 1.0 / 3.0, 0.0)
 
 
@@ -67,7 +73,7 @@ class WallStations3D:
             # remote=False: the facet is owned here, and the call must not be collective.
             points = coords[dolfinx.fem.locate_dofs_topological(ctx.V, fdim, np.array([facet]),
                                                                 remote=False)]
-            weights = facet_rule(points)
+            weights = facet_rule(points, lumped=wall.curved)
             rows.append((points, weights, _triangle_area(points, weights)))
         gathered = self.comm.gather(rows, root=0)
         return [row for part in gathered for row in part] if self.comm.rank == 0 else None

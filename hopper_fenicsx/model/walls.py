@@ -10,11 +10,12 @@ from __future__ import annotations
 import dolfinx.fem
 import numpy as np
 import ufl
+from mpi4py import MPI
 from petsc4py import PETSc
 
 from hopper_fenicsx.model.boundary_base import Boundary, _boundary_dofs, _facet_dim, _facets, _gdim
 from hopper_fenicsx.model.time_scheme import Levels
-from hopper_fenicsx.model.wall_entries import wall_entries
+from hopper_fenicsx.model.wall_entries import NodalEntries, wall_entries
 from hopper_fenicsx.scene.expressions import constant_or_parse
 
 
@@ -38,9 +39,13 @@ def up_the_wall(n: np.ndarray) -> np.ndarray:
     return tangent / np.where(norms > 0, norms, 1.0)[:, None]
 
 
-# The plane faces a 3-D wall may have (SlipWall._check_plane_faces): a box's, a pyramid's
-# and an octagonal bin's, and far below the dozens a round wall's facets face.
+# The plane faces a 3-D wall may have and still be plane-faced (SlipWall._is_curved): a
+# box's, a pyramid's and an octagonal bin's, far below the dozens a round wall's facets face.
 MAX_WALL_FACES = 12
+# The most a curved wall's facet may turn from its nodes' normal, degrees: a round wall
+# meshed at a tenth of its radius turns about 3, a cone meshed coarser than its outlet
+# about 30; a square bin's corner 45.
+CURVED_WALL_KINK = 40.0
 
 
 class SlipWall(Boundary):
@@ -64,8 +69,12 @@ class SlipWall(Boundary):
         # Where the history lives (model.wall_entries): the wall's nodes, or in 3-D each
         # facet's own nodes.
         self.entries = wall_entries(ctx, name, self.nodes, self.nodal_normal)
-        if _gdim(ctx) == 3:
-            self._check_plane_faces()
+        # A 3-D wall of a few plane faces keeps each facet's own normal; a curved one
+        # (`curved`) its nodes' normals, on the lumped rule (forms.LUMPED_TRIANGLE_RULES).
+        self.curved = _gdim(ctx) == 3 and self._is_curved()
+        if self.curved:
+            self.entries = NodalEntries(ctx, self.nodes, self.nodal_normal)
+        self.rule = "lumped" if self.curved else False
         # g n at the entries (zero elsewhere): the accumulated normal displacement g times
         # the entry's normal, so that g n . n_facet = g on the wall's facets.
         self.normal_gap = dolfinx.fem.Function(self.entries.space, name=f"{name}_normal_gap")
@@ -97,21 +106,37 @@ class SlipWall(Boundary):
         values[norms > 0] /= norms[norms > 0, None]
         return normal
 
-    def _check_plane_faces(self) -> None:
-        """A 3-D wall must be made of plane faces (a square bin's four, a pyramid's): on a
-        faceted curved wall the penalty holds each facet's own normal velocity to zero, and
-        their tilts lock the flow along the wall (a round silo's frictionless bin wall
-        carried 60% of the fill's weight). Refused until curved walls are (docs/three-d.md)."""
-        normals = np.round(self.entries.normals, 6) + 0.0
+    def _is_curved(self) -> bool:
+        """Whether a 3-D wall's facets face more than MAX_WALL_FACES ways (a curved wall:
+        on its faceted surface each facet's own normal would lock the flow along it, a round
+        bin's frictionless wall carrying 60% of the fill's weight). A curved wall must be
+        smooth: a node whose facets' normals part from its own by more than
+        CURVED_WALL_KINK is an edge in it, which the nodal normal cannot hold (split the
+        wall there)."""
+        entries = self.entries
+        normals = np.round(entries.normals, 6) + 0.0
         local = np.unique(normals, axis=0) if len(normals) else np.zeros((0, 3))
-        gathered = self.ctx.mesh.comm.allgather(local)
-        planes = np.unique(np.vstack(gathered), axis=0) if gathered else local
-        if len(planes) > MAX_WALL_FACES:
+        comm = self.ctx.mesh.comm
+        planes = np.unique(np.vstack(comm.allgather(local)), axis=0)
+        if len(planes) <= MAX_WALL_FACES:
+            return False
+        nodal = self.nodal_normal.x.array.reshape(-1, 3)[entries.v_blocks]
+        cosine = np.einsum("ij,ij->i", nodal, entries.normals)
+        worst = comm.allreduce(float(np.degrees(np.arccos(np.clip(cosine, -1.0, 1.0))).max(
+            initial=0.0)), op=MPI.MAX)
+        if worst > CURVED_WALL_KINK:
             from hopper_fenicsx.errors import SceneError
-            raise SceneError(f"boundaries.{self.name}", f"a 3-D wall must be made of at most "
-                             f"{MAX_WALL_FACES} plane faces for now; this one's facets face "
-                             f"{len(planes)} ways (a curved wall; docs/three-d.md, 'What is "
-                             "not 3-D yet')")
+            raise SceneError(f"boundaries.{self.name}", f"a curved 3-D wall must be smooth: "
+                             f"its facets turn by {worst:.0f} degrees from a node's normal "
+                             f"(at most {CURVED_WALL_KINK:.0f}); make each face of an edge "
+                             "its own boundary (docs/three-d.md)")
+        return True
+
+    @property
+    def normal(self):
+        """The normal the weak form holds the wall's velocity along: the facet's own on a
+        plane-faced wall, the nodes' on a curved one."""
+        return self.nodal_normal if self.curved else self.ctx.normal
 
     def _lumped_normal(self, space, normalise: bool = True):
         ctx = self.ctx
@@ -139,20 +164,24 @@ class SlipWall(Boundary):
         """p_n at the quadrature points, compressive positive: the penalty on the normal
         gap after the step, g + dt (v.n - v_w)."""
         ctx = self.ctx
-        penetration_rate = ufl.dot(ctx.v, ctx.normal)
+        penetration_rate = ufl.dot(ctx.v, self.normal)
         speed = self.wall_speed
         if not (speed.is_constant and speed.value() == 0.0):
             penetration_rate = penetration_rate - speed.ufl(t=ctx.time)
-        return self.stiffness * (ufl.dot(self.gap_levels.base, ctx.normal)
+        return self.stiffness * (ufl.dot(self.gap_levels.base, self.normal)
                                  + ctx.dt * penetration_rate)
 
     def traction(self):
-        return -self.normal_pressure() * self.ctx.normal
+        return -self.normal_pressure() * self.normal
+
+    def traction_form(self, direction):
+        return ufl.dot(self.traction(), direction) * self.ctx.ds(self.name, nodal=self.rule)
 
     def terms(self):
         ctx = self.ctx
         return {f"wall_normal:{self.name}":
-                self.normal_pressure() * ufl.dot(ctx.w, ctx.normal) * ctx.ds(self.name)}
+                self.normal_pressure() * ufl.dot(ctx.w, self.normal)
+                * ctx.ds(self.name, nodal=self.rule)}
 
     # --- nodal values for the wall stations ----------------------------------------------
     def _nodal(self, function):
@@ -249,7 +278,7 @@ class FrictionWall(SlipWall):
     def friction_traction(self):
         """The returned tangential traction at the quadrature points (UFL)."""
         ctx = self.ctx
-        n = ctx.normal
+        n = self.normal
         history = self.friction_levels.base
 
         def tangential(a):
@@ -312,14 +341,15 @@ class FrictionWall(SlipWall):
     def terms(self):
         terms = super().terms()
         terms[f"wall_friction:{self.name}"] = (
-            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name, nodal=True))
+            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name, nodal=self.rule or True))
         return terms
 
     def traction_form(self, direction):
         """The wall's normal push with its own rule, the friction with the nodal one."""
-        normal_part = ufl.dot(SlipWall.traction(self), direction) * self.ctx.ds(self.name)
+        normal_part = ufl.dot(SlipWall.traction(self), direction) * self.ctx.ds(
+            self.name, nodal=self.rule)
         return normal_part + ufl.dot(self.friction_traction(), direction) * self.ctx.ds(
-            self.name, nodal=True)
+            self.name, nodal=self.rule or True)
 
     def _nodal_trial(self):
         """(trial traction, limit mu_w max(p_n, 0)) at the entries, for the current v and the
