@@ -139,3 +139,22 @@ def test_a_square_bin_fills_as_janssen_says(shared_dir, comm):
         expected = janssen_pressure(band, material.rho, 9.81, half / 2, 0.4,
                                     material.lateral_pressure_ratio)
         assert np.mean(p[near]) == pytest.approx(expected, rel=0.10), band
+
+
+def test_the_wall_map_cells_hold_their_stations_mean():
+    """outputs.wall_map: a field linear in z and periodic in theta, sampled at scattered
+    stations, comes back per grid cell as its stations' mean (to the cell's spread), and a
+    cell without a station is blank, not zero."""
+    from hopper_fenicsx.outputs.wall_map import THETA_BINS, _binned_means
+    rng = np.random.default_rng(3)
+    theta = rng.uniform(0.0, 180.0, 4000)  # half the wall: the other half's cells are blank
+    z = rng.uniform(0.0, 2.0, 4000)
+    p = 3.0 * z + np.cos(np.radians(theta))
+    theta_edges, z_edges, grid = _binned_means(theta, z, p)
+    assert grid.shape == (len(z_edges) - 1, THETA_BINS)
+    assert np.isnan(grid[:, THETA_BINS // 2:]).all()
+    centres_z = 0.5 * (z_edges[1:] + z_edges[:-1])[:, None]
+    centres_t = 0.5 * (theta_edges[1:] + theta_edges[:-1])[None, :THETA_BINS // 2]
+    expected = 3.0 * centres_z + np.cos(np.radians(centres_t))
+    cell = 3.0 * np.diff(z_edges).max() + np.radians(360.0 / THETA_BINS)
+    assert np.abs(grid[:, :THETA_BINS // 2] - expected).max() < 0.5 * cell

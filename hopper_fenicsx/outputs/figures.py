@@ -321,11 +321,13 @@ def plot_discharge_figures(directory: Path, wall_rows: list[dict], history_rows:
     return paths
 
 
-def planned_figures(scene, walls: list[str]) -> list[str]:
+def planned_figures(scene, walls: list[str], gdim: int = 2) -> list[str]:
     """The figures a run of `scene` with these walls writes (write_run_figures)."""
     if not scene.output.figures:
         return []
     names = ["wall_pressure.png"] if walls else []
+    if walls and gdim == 3:
+        names.append("wall_map.png")
     if not scene.loading.quasi_static:
         names += [name for role, name in ((BIN_WALL, "fig3_bin_wall.png"),
                                           (HOPPER_WALL, "fig4_hopper_wall.png"))
@@ -335,19 +337,27 @@ def planned_figures(scene, walls: list[str]) -> list[str]:
 
 def write_run_figures(directory: Path, wall_rows: list[dict], history_rows: list[dict],
                       scene) -> None:
-    """figures/ of a run: wall_pressure.png, and a dynamic scene's Figs. 3-4 and rates."""
+    """figures/ of a run: wall_pressure.png (and a 3-D run's wall_map.png), and a dynamic
+    scene's Figs. 3-4 and rates."""
     plot_wall_pressure(Path(directory) / "wall_pressure.png", wall_rows, scene)
+    from hopper_fenicsx.outputs.wall_map import plot_wall_map
+    plot_wall_map(Path(directory) / "wall_map.png", wall_rows, _walls_in_order(wall_rows, scene),
+                  scene)
     if not scene.loading.quasi_static:
         plot_discharge_figures(directory, wall_rows, history_rows, scene)
+
+
+def _walls_in_order(rows: list[dict], scene) -> list[str]:
+    """The bin wall and the hopper wall first (by role, whatever their names), then the rest."""
+    roles = (scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL))
+    walls = [w for w in roles if w and any(r["wall"] == w for r in rows)]
+    return walls + sorted({r["wall"] for r in rows} - set(walls))
 
 
 def plot_wall_pressure(path: Path, rows: list[dict], scene) -> None:
     """Normal pressure and wall shear against height on each wall; Janssen on the bin wall."""
     plt = pyplot()
-    # The bin wall and the hopper wall first (by role, whatever their names), then the rest.
-    roles = (scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL))
-    walls = [w for w in roles if w and any(r["wall"] == w for r in rows)]
-    walls += sorted({r["wall"] for r in rows} - set(walls))
+    walls = _walls_in_order(rows, scene)
     if not walls:
         return
     times = sorted({r["time"] for r in rows})

@@ -35,7 +35,7 @@ def files(problem) -> list[tuple[str, str]]:
             (checkpoint.FILE, "the committed state, for --resume")]
     if report.applies(problem.scene):
         out.append(("report.md", "the wall pressures against EN 1991-4, zone by zone"))
-    figures = planned_figures(scene, [b.name for b in problem.walls])
+    figures = planned_figures(scene, [b.name for b in problem.walls], gdim)
     if figures and report.applies(scene):
         figures.append("design.png")
     if figures:
