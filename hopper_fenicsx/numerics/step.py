@@ -559,10 +559,13 @@ def residual_by_region(problem, squared) -> str:
     worst = int(np.argmax(squared)) if owned else 0
     local = (float(squared[worst]) if owned else -1.0, comm.rank)
     value, rank = comm.allreduce(local, op=MPI.MAXLOC)
+    gdim = p.mesh.geometry.dim
     where = p.ctx.V.tabulate_dof_coordinates()[worst] if comm.rank == rank else None
-    where = comm.bcast(None if where is None else (float(where[0]), float(where[1]),
-                                                    region[worst]), root=rank)
+    where = comm.bcast(None if where is None else (
+        [float(c) for c in where[:gdim]], region[worst]), root=rank)
     ranked = sorted(shares.items(), key=lambda item: -item[1])
     parts = ", ".join(f"{name} {share:.0%}" for name, share in ranked if share >= 0.005)
-    return (f"residual by region: {parts}; largest at (x, y) = ({where[0]:.3g}, "
-            f"{where[1]:.3g}) m ({where[2]}, {math.sqrt(value):.2e} N)")
+    axes = ", ".join("xyz"[:gdim])
+    point = ", ".join(f"{c:.3g}" for c in where[0])
+    return (f"residual by region: {parts}; largest at ({axes}) = ({point}) m "
+            f"({where[1]}, {math.sqrt(value):.2e} N)")
