@@ -158,3 +158,20 @@ def test_the_wall_map_cells_hold_their_stations_mean():
     expected = 3.0 * centres_z + np.cos(np.radians(centres_t))
     cell = 3.0 * np.diff(z_edges).max() + np.radians(360.0 / THETA_BINS)
     assert np.abs(grid[:, :THETA_BINS // 2] - expected).max() < 0.5 * cell
+
+
+def test_the_wall_map_shows_a_floor_in_plan_and_a_wall_unrolled():
+    """A horizontal wall's heights are one to round-off: unrolled over (theta, z) its cells
+    would bin that noise, so it is binned over (x, y), each cell its stations' mean."""
+    from hopper_fenicsx.outputs.wall_map import _binned_means, _is_level
+    rng = np.random.default_rng(5)
+    x, y = rng.uniform(-0.5, 0.5, (2, 3000))
+    assert _is_level(x, y, 1e-17 * rng.normal(size=3000))
+    assert not _is_level(x, y, rng.uniform(0.0, 0.01, 3000))
+    p = 2.0 + x - 0.5 * y
+    x_edges, y_edges, grid = _binned_means(x, y, p, (x.min(), x.max()), 12, 12)
+    assert grid.shape == (12, 12) and not np.isnan(grid).any()
+    centres = np.meshgrid(0.5 * (x_edges[1:] + x_edges[:-1]),
+                          0.5 * (y_edges[1:] + y_edges[:-1]))
+    cell = 1.5 * max(np.diff(x_edges).max(), np.diff(y_edges).max())
+    assert np.abs(grid - (2.0 + centres[0] - 0.5 * centres[1])).max() < 0.5 * cell
