@@ -11,33 +11,12 @@ import argparse
 import sys
 from pathlib import Path
 
-import numpy as np
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from hopper_fenicsx import load_scene  # noqa: E402
 from hopper_fenicsx.outputs.io import read_csv  # noqa: E402
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL  # noqa: E402
+from hopper_fenicsx.silo.wall_measures import depth_band_gaps  # noqa: E402
 
-WALLS = ("bin_wall", "hopper_wall")
-
-
-def band_gaps(solid: list[dict], section: list[dict], bands: int) -> list[tuple]:
-    """(z low, z high, 3-D mean, section mean, gap / largest) per depth band of one wall at
-    one time; `solid` rows have z, `section` rows y (the same height)."""
-    y = np.array([r["y"] for r in section])
-    order = np.argsort(y)
-    p_section = np.array([r["p_n_facet"] for r in section])[order]
-    z = np.array([r["z"] for r in solid])
-    p_solid = np.array([r["p_n_facet"] for r in solid])
-    expected = np.interp(z, y[order], p_section)
-    largest = np.abs(p_section).max()
-    edges = np.linspace(z.min(), z.max(), bands + 1)
-    which = np.clip(np.digitize(z, edges) - 1, 0, bands - 1)
-    out = []
-    for k in range(bands):
-        band = which == k
-        if band.any():
-            a, b = p_solid[band].mean(), expected[band].mean()
-            out.append((edges[k], edges[k + 1], a, b, (a - b) / largest))
-    return out
 
 
 def main() -> None:
@@ -46,24 +25,26 @@ def main() -> None:
     parser.add_argument("section", help="the axisymmetric run's folder")
     parser.add_argument("--bands", default="8,4", help="depth bands on the bin, hopper wall")
     args = parser.parse_args()
-    bands = dict(zip(WALLS, (int(b) for b in args.bands.split(","))))
+    # The walls by their role in the 3-D run's own scene, whatever their names.
+    scene = load_scene(str(Path(args.solid) / "scene.toml"))
+    walls = [scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL)]
+    bands = dict(zip(walls, (int(b) for b in args.bands.split(","))))
     solid = read_csv(Path(args.solid) / "wall_pressure.csv")
     section = read_csv(Path(args.section) / "wall_pressure.csv")
     times = sorted({r["time"] for r in solid} & {r["time"] for r in section})
     for t in times:
-        for wall in WALLS:
+        for wall in (w for w in walls if w):
             rows = [[r for r in table if r["wall"] == wall and r["time"] == t]
                     for table in (solid, section)]
             if not all(rows):
                 continue
-            gaps = band_gaps(*rows, bands[wall])
+            gaps = depth_band_gaps(*rows, bands[wall])
             print(f"t = {t:g} s, {wall}: worst band {max(abs(g[-1]) for g in gaps):.1%} "
                   "of the largest; the lowest band "
                   f"{gaps[0][-1]:+.1%}, the others within {max(abs(g[-1]) for g in gaps[1:]):.1%}")
-            for low, high, a, b, gap in gaps:
+            for low, high, _, a, b, gap in gaps:
                 print(f"    z {low:.3f}-{high:.3f} m  3-D {a:9.0f} Pa  section {b:9.0f} Pa  "
                       f"{gap:+.1%}")
-
 
 if __name__ == "__main__":
     main()

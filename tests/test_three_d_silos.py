@@ -12,6 +12,7 @@ from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.outputs.io import read_csv
 from hopper_fenicsx.scene.spec import scene_from_dict
 from hopper_fenicsx.silo.references import janssen_pressure
+from hopper_fenicsx.silo.wall_measures import depth_band_gaps
 
 pytestmark = pytest.mark.parallel
 
@@ -71,13 +72,6 @@ def test_a_round_bins_frictionless_wall_carries_none_of_the_weight(shared_dir, c
                                                                        rel=0.02)
 
 
-def _bands(z, bands):
-    """The masks of `bands` depth bands of equal height over z's range."""
-    edges = np.linspace(z.min(), z.max(), bands + 1)
-    which = np.clip(np.digitize(z, edges) - 1, 0, bands - 1)
-    return [(which == k) for k in range(bands)]
-
-
 @pytest.fixture(scope="module")
 def round_fills(shared_dir, comm):
     """The fill scene (Mohr-Coulomb, walls mu_w = 0.4) as a round silo, axisymmetric and
@@ -102,17 +96,9 @@ def test_the_round_fill_in_3d_carries_the_axisymmetric_wall_pressures(round_fill
     section = [r for r in round_fills["axisymmetric"]
                if r["wall"] == wall and abs(r["time"] - end) < 1e-9]
     solid = [r for r in round_fills["3d"] if r["wall"] == wall and abs(r["time"] - end) < 1e-9]
-    y = np.array([r["y"] for r in section])
-    order = np.argsort(y)
-    p_section = np.array([r["p_n_facet"] for r in section])[order]
-    z = np.array([r["z"] for r in solid])
-    p_solid = np.array([r["p_n_facet"] for r in solid])
-    expected = np.interp(z, y[order], p_section)
-    largest = np.abs(p_section).max()
-    for band in _bands(z, bands):
-        assert band.sum() >= 20
-        gap = abs(p_solid[band].mean() - expected[band].mean()) / largest
-        assert gap < 0.03, (wall, z[band].min(), gap)
+    for low, _, count, _, _, gap in depth_band_gaps(solid, section, bands):
+        assert count >= 20
+        assert abs(gap) < 0.03, (wall, low, gap)
 
 
 def test_a_square_bin_fills_as_janssen_says(shared_dir, comm):

@@ -149,3 +149,27 @@ def wall_profile(rows: list[dict], wall: str, time: float,
                 ys.append(y)
                 ps.append(p)
     return np.array(ys, dtype=float), np.array(ps, dtype=float), averaged
+
+
+def depth_band_gaps(solid: list[dict], section: list[dict], bands: int) -> list[tuple]:
+    """A 3-D round wall against the same wall of the axisymmetric section, at one time: per
+    depth band of equal height over the 3-D stations' z, (z low, z high, stations, the 3-D
+    facet means' mean, the section's interpolated at the same stations, their gap as a share
+    of the section's largest pressure). `solid` rows have z, `section` rows y (the same
+    height)."""
+    y = np.array([r["y"] for r in section])
+    order = np.argsort(y)
+    p_section = np.array([r["p_n_facet"] for r in section])[order]
+    z = np.array([r["z"] for r in solid])
+    p_solid = np.array([r["p_n_facet"] for r in solid])
+    expected = np.interp(z, y[order], p_section)
+    largest = np.abs(p_section).max()
+    edges = np.linspace(z.min(), z.max(), bands + 1)
+    which = np.clip(np.digitize(z, edges) - 1, 0, bands - 1)
+    out = []
+    for k in range(bands):
+        band = which == k
+        if band.any():
+            a, b = p_solid[band].mean(), expected[band].mean()
+            out.append((edges[k], edges[k + 1], int(band.sum()), a, b, (a - b) / largest))
+    return out
