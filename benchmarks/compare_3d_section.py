@@ -18,7 +18,6 @@ from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL  # noqa: E402
 from hopper_fenicsx.silo.wall_measures import depth_band_gaps  # noqa: E402
 
 
-
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("solid", help="the 3-D run's folder")
