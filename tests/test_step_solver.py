@@ -200,7 +200,8 @@ def _assert_same_pressures(a, b, t, tolerance):
 
 
 @pytest.mark.parallel
-def test_a_kept_matrix_that_fails_is_redone_by_newton(newton, shared_dir, comm):
+def test_a_kept_matrix_that_fails_is_redone_by_newton(newton, shared_dir, comm,
+                                                      monkeypatch):
     """A matrix kept while iterations contract by 0.99 (a chord iteration on the last
     refreshed matrix) stalls in the gate opening (a stall here: 8 iterations without a new
     low); each such attempt is made again by Newton from the step's start before any
@@ -218,7 +219,29 @@ def test_a_kept_matrix_that_fails_is_redone_by_newton(newton, shared_dir, comm):
     # A step given up (then halved) was one that Newton failed too.
     assert all(h["newton_redo"] == 1 for h in history if h["converged"] == 0)
     assert max(h["time"] for h in history) == pytest.approx(0.04)
-    _assert_same_pressures(result, newton, 0.04, SAME_TO)
+    # A redo by Newton that also fails halves the step (it happens at random under MPI: a
+    # parallel factorisation's sums are not made in one order, and the attempt sits near
+    # its stall limit). The run then takes other step lengths than Newton's, and a step
+    # length changes the pressures by more than the solver's tolerance (5% when every
+    # step is halved here), so the reference is Newton along this run's own steps.
+    path = [h["dt"] for h in history if h["converged"] == 1]
+    reference = newton
+    if path != [h["dt"] for h in read_csv(newton.directory / "history.csv")]:
+        reference = _newton_along(path, shared_dir / "newton-along", comm, monkeypatch)
+    _assert_same_pressures(result, reference, 0.04, SAME_TO)
+
+
+def _newton_along(path, directory, comm, monkeypatch):
+    """Newton's run (at the default tolerance) made with the step lengths `path`."""
+    scene = load_scene("discharge", COARSE + ["time.t_end=0.04", "solver.jacobian=newton"])
+    lengths, propose = iter(path), TimeStepper.propose
+
+    def along(self, t, cfl_per_second=0.0):  # the fill before it keeps its own steps
+        return next(lengths) if self.spec == scene.time else propose(self, t, cfl_per_second)
+    monkeypatch.setattr(TimeStepper, "propose", along)
+    result = run_scene(scene, directory, comm, quiet=True)
+    assert result.summary["retries"] == 0  # else a length of `path` went to a retry
+    return result
 
 
 @pytest.mark.parallel
