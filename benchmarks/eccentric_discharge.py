@@ -39,7 +39,7 @@ def main() -> None:
         print(f"{folder}: outlet offset {scene.geometry.outlet_offset:g} m; wrote "
               + ", ".join(str(p.relative_to(folder)) for p in written))
         for share in DEPTHS:
-            for t in filter(None, (check.filling_time, check.discharge_time)):
+            for t in check.times:
                 r = check.rings[(share, t)]
                 low, high = r.channel_arc()
                 print(f"    depth {r.depth:.2f} m, t = {t:g} s: p_n {np.nanmin(r.p_n) / 1e3:.2f}"

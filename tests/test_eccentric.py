@@ -83,3 +83,23 @@ def test_the_channel_arc_is_read_across_the_seam():
     assert r.largest_beside(low, high) == 30.0
     whole = ring(rows, "w", 0.1, 2.0, 0.2, depth=0.0)
     assert whole.channel_arc() == (-180.0, 180.0)
+
+
+def test_a_discharge_that_starts_at_t_0_reports_both_states():
+    """A discharge run's first output time is t = 0 (the filled state): the check reads it as
+    the filling state, and the report carries the filling and the discharge tables."""
+    from hopper_fenicsx.scene.spec import load_scene
+    from hopper_fenicsx.scene.geometry import BIN_WALL
+    from hopper_fenicsx.silo.eccentric_check import DEPTHS, EccentricCheck
+    scene = load_scene("discharge_3d", ["geometry.outlet_offset=0.25"])
+    g, wall = scene.geometry, scene.boundary_with_role(BIN_WALL)
+    rows = []
+    for t, speed in ((0.0, lambda a: 0.0), (0.3, lambda a: 1.0 if min(a, 360 - a) < 40 else 0.1)):
+        for share in DEPTHS:
+            rows += [dict(r, wall=wall, time=t) for r in
+                     _rows(speed, lambda a: 1e3, z=g.top_z - share * g.fill_height)]
+    check = EccentricCheck(scene, rows)
+    assert check.times == (0.0, 0.3) and check.discharges
+    text = check.markdown()
+    assert "| filling state | t = 0 s |" in text and "| discharge state | t = 0.3 s |" in text
+    assert text.count("| 90 (-45 to 45) |") == len(DEPTHS)

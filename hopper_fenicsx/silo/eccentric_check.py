@@ -99,11 +99,14 @@ class EccentricCheck:
         self.discharges = not scene.loading.quasi_static and len(times) > 1
         self.filling_time = times[0] if self.discharges else times[-1]
         self.discharge_time = times[-1] if self.discharges else None
+        # the states read: the filling one, and the discharge's last (t = 0 is a time)
+        self.times = tuple(t for t in (self.filling_time, self.discharge_time)
+                           if t is not None)
         band = BAND * g.mesh_size
         self.rings = {}
         for share in DEPTHS:
             depth = share * g.fill_height
-            for t in filter(None, (self.filling_time, self.discharge_time)):
+            for t in self.times:
                 self.rings[(share, t)] = ring(wall_rows, self.wall, t, g.top_z - depth,
                                               band, depth)
         self.channels = {G: eccentric.flow_channel(self.radius, G, self.mu, m.phi)
