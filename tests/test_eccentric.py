@@ -88,8 +88,8 @@ def test_the_channel_arc_is_read_across_the_seam():
 def test_a_discharge_that_starts_at_t_0_reports_both_states():
     """A discharge run's first output time is t = 0 (the filled state): the check reads it as
     the filling state, and the report carries the filling and the discharge tables."""
-    from hopper_fenicsx.scene.spec import load_scene
     from hopper_fenicsx.scene.geometry import BIN_WALL
+    from hopper_fenicsx.scene.spec import load_scene
     from hopper_fenicsx.silo.eccentric_check import DEPTHS, EccentricCheck
     scene = load_scene("discharge_3d", ["geometry.outlet_offset=0.25"])
     g, wall = scene.geometry, scene.boundary_with_role(BIN_WALL)
