@@ -103,3 +103,33 @@ def test_a_discharge_that_starts_at_t_0_reports_both_states():
     text = check.markdown()
     assert "| filling state | t = 0 s |" in text and "| discharge state | t = 0.3 s |" in text
     assert text.count("| 90 (-45 to 45) |") == len(DEPTHS)
+
+
+@pytest.mark.parallel
+def test_a_plane_offset_fill_stands_on_janssen_on_both_bin_walls(shared_dir, comm):
+    """The plane counterpart: a fill over an outlet under the right bin wall (its hopper wall
+    vertical, the left one at 49 degrees). Far above the hopper both bin walls carry
+    Janssen's pressure (4 m of fill, depths 1-3 m: 6%, the concentric fill's own error is
+    4%), and the sheared section's weight stands on the walls (vertical balance)."""
+    from hopper_fenicsx import load_scene, run_scene
+    from hopper_fenicsx.outputs.io import read_csv
+    from hopper_fenicsx.scene.geometry import BIN_WALL
+    from hopper_fenicsx.silo.references import janssen_pressure
+    scene = load_scene("fill", ["geometry.fill_height=4.0", "geometry.mesh_size=0.08",
+                                "geometry.outlet_offset=0.4"])
+    g, m, wall = scene.geometry, scene.material, scene.boundary_with_role(BIN_WALL)
+    assert g.wall_angles[1] == pytest.approx(0.0, abs=1e-9)
+    result = run_scene(scene, shared_dir / "offset_fill", comm, quiet=True)
+    assert result.summary["equilibrium_error"] < 5e-3
+    assert result.summary["weight"] == pytest.approx(m.rho * 9.81 * g.area, rel=1e-10)
+    rows = [r for r in read_csv(result.directory / "wall_pressure.csv")
+            if r["wall"] == wall and abs(r["time"] - scene.time.t_end) < 1e-9]
+    for side in (-1.0, 1.0):
+        y, p = (np.array([r[k] for r in rows if r["x"] * side > 0]) for k in ("y", "p_n"))
+        depth = g.top_y - y
+        band = (depth >= 0.25 * g.fill_height - 1e-9) & (depth <= 0.75 * g.fill_height + 1e-9)
+        assert band.sum() >= 40
+        janssen = janssen_pressure(depth[band], m.rho, 9.81, g.hydraulic_radius,
+                                   scene.boundaries[wall].mu_w, m.lateral_pressure_ratio)
+        error = np.abs(p[band] - janssen) / janssen
+        assert error.max() < 0.06, f"side {side:+.0f}: worst {error.max():.3f}"

@@ -173,6 +173,9 @@ def test_properties():
         ({"outlet_refinement": 0.0}, "geometry.outlet_refinement"),
         ({"outlet_refinement": 1.2}, "geometry.outlet_refinement"),
         ({"model": "quarter"}, "geometry.model"),
+        ({"outlet_offset": -0.1}, "geometry.outlet_offset"),
+        ({"outlet_offset": 0.41}, "geometry.outlet_offset"),
+        ({"outlet_offset": 0.1, "model": "half"}, "geometry.outlet_offset"),
     ],
 )
 def test_validation_names_the_field(kwargs, field):
@@ -185,6 +188,25 @@ def test_validation_names_the_field(kwargs, field):
 def test_outlet_wider_than_bin_message():
     with pytest.raises(SceneError, match="smaller than the bin width"):
         BinHopper(bin_width=1.0, outlet_width=1.0)
+
+
+@pytest.mark.parametrize("offset", [0.25, 0.4])
+def test_an_offset_outlet_shears_the_hopper(tmp_path, offset):
+    """An eccentric outlet (the plane counterpart of docs/eccentric-discharge.md) moves the
+    outlet's ends by the offset and keeps the area (a sheared trapezoid); the hopper walls'
+    lengths follow from wall_angles, the right one vertical at the largest offset."""
+    geom = BinHopper(outlet_offset=offset, mesh_size=0.1)
+    x, groups = read_msh41(write_msh(geom, tmp_path / "offset.msh"))
+    outlet = x[np.unique(groups[(1, BOUNDARY_TAGS["outlet"])]), 0]
+    assert (outlet.min(), outlet.max()) == pytest.approx(
+        (offset - 0.5 * geom.outlet_width, offset + 0.5 * geom.outlet_width), abs=1e-12)
+    assert np.abs(triangle_areas(x, groups[(2, 1)])).sum() == pytest.approx(geom.area, rel=1e-10)
+    left, right = geom.wall_angles
+    assert left > geom.half_angle > right
+    slants = sum(geom.hopper_height / math.cos(math.radians(a)) for a in (left, right))
+    hopper = segment_lengths(x, groups[(1, BOUNDARY_TAGS["hopper_wall"])]).sum()
+    assert hopper == pytest.approx(slants, rel=1e-12)
+    assert (right == pytest.approx(0.0, abs=1e-12)) == (offset == geom.max_offset)
 
 
 def test_refined_mesh_is_finer_near_outlet(tmp_path):

@@ -79,6 +79,7 @@ def build_model(geom: BinHopper, name: str = "bin_hopper", verbose: bool = False
     geo = gmsh.model.geo
 
     B, w, H, T = geom.bin_width, geom.outlet_width, geom.hopper_height, geom.top_y
+    e = geom.outlet_offset
     h = geom.mesh_size
 
     def point(x, y):
@@ -90,7 +91,7 @@ def build_model(geom: BinHopper, name: str = "bin_hopper", verbose: bool = False
     groups = {key: [] for key in BOUNDARY_TAGS}
     transition_points = []
     if geom.model == "full":
-        p_ol, p_or = point(-w / 2, 0.0), point(w / 2, 0.0)
+        p_ol, p_or = point(e - w / 2, 0.0), point(e + w / 2, 0.0)
         p_tr, p_top_r = point(B / 2, H), point(B / 2, T)
         p_top_l, p_tl = point(-B / 2, T), point(-B / 2, H)
         transition_points = [p_tr, p_tl]

@@ -150,8 +150,10 @@ def _pressure_figure(path: Path, rows: list[dict], wall: str, times: list[float]
     side.axis("off")
     colours = cm.viridis(np.linspace(0.0, 0.85, len(times))) if len(times) > 1 else ["C0"]
     profiles, averaged = [], False
+    # The two sides part at the outlet's centre (a mesh file's scene has no silo geometry).
+    centre = getattr(scene.silo_geometry(), "outlet_offset", 0.0)
     for t, colour in zip(times, colours):
-        y, p, both = wall_profile(rows, wall, t)
+        y, p, both = wall_profile(rows, wall, t, centre=centre)
         averaged |= both
         profiles.append((t, y, p / 1e3, colour))
         ax.plot(p / 1e3, y, "-", marker=".", ms=4, lw=1.3, color=colour,

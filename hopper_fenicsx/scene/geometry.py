@@ -1,13 +1,13 @@
 """The bin-hopper's parameters: the scene's [geometry] table, its validation and the
 quantities derived from it (wall positions, estimated cell counts).
 
-Coordinates: x horizontal, y vertical (up).  The outlet lies on y = 0, centred
-on x = 0; the converging hopper walls rise to the bin-hopper transition at
-y = hopper_height, above which the vertical bin walls hold a fill of height
-`fill_height`, up to the free top at y = top_y.  The full model spans x in [-B/2, B/2]; the
-half model is the right half with a `symmetry` line on x = 0; the axisymmetric model meshes
-the same half as the meridian section of a round silo, x the radius.  Meshing them is
-`hopper_fenicsx.mesh.geometry`'s job.
+Coordinates: x horizontal, y vertical (up).  The outlet lies on y = 0, centred on
+x = outlet_offset (0 unless an eccentric full model); the converging hopper walls rise to
+the bin-hopper transition at y = hopper_height, above which the vertical bin walls hold a
+fill of height `fill_height`, up to the free top at y = top_y.  The full model spans
+x in [-B/2, B/2]; the half model is the right half with a `symmetry` line on x = 0; the
+axisymmetric model meshes the same half as the meridian section of a round silo, x the
+radius.  Meshing them is `hopper_fenicsx.mesh.geometry`'s job.
 """
 from __future__ import annotations
 
@@ -63,6 +63,8 @@ class BinHopper:
     model:              "full", "half" (right half with a symmetry line) or
                         "axisymmetric" (the half as the meridian section of a round
                         silo, the symmetry line its axis).
+    outlet_offset:      the outlet's centre's x in the full model (0: concentric); the
+                        hopper's two walls then take the angles `wall_angles`.
     """
     # What each key means and which values it takes (docs/scenes.md, scene/reference.py):
     # key -> (allowed values, meaning).
@@ -80,6 +82,9 @@ class BinHopper:
         "model": ('"full" | "half" | "axisymmetric" | "3d"', "the whole plane section, its "
                   "right half with a symmetry line, that half as a round silo's meridian "
                   "section, or a three-dimensional silo (its keys below)"),
+        "outlet_offset": (">= 0, up to (bin_width - outlet_width) / 2; the full model only",
+                          "x of the outlet's centre (an eccentric outlet: the hopper's right "
+                          "wall steepens, its left one flattens), m"),
     }
 
     bin_width: float = 1.0
@@ -89,6 +94,7 @@ class BinHopper:
     mesh_size: float = 0.05
     outlet_refinement: float = 1.0
     model: str = "full"
+    outlet_offset: float = 0.0
 
     def __post_init__(self):
         def positive(name):
@@ -137,6 +143,13 @@ class BinHopper:
             raise SceneError(
                 "geometry.model", f"must be one of {', '.join(MODELS)}, got {self.model!r}"
             )
+        e = self.outlet_offset
+        if not _is_real(e) or not 0.0 <= e <= self.max_offset * (1 + 1e-12):
+            raise SceneError("geometry.outlet_offset", f"must lie in [0, {self.max_offset:.6g}]"
+                             f" m (the outlet inside the bin), got {e!r}")
+        if e > 0 and self.model != "full":
+            raise SceneError("geometry.outlet_offset", f"an offset outlet needs the full "
+                             f"model (a {self.model} section is symmetric), got {e!r}")
         cells = estimated_cells(self.area, self.mesh_size)
         if cells > MAX_CELLS:  # refused before gmsh is asked (it would prompt, or run for hours)
             raise SceneError("geometry.mesh_size", f"{self.mesh_size!r} m would make about "
@@ -193,6 +206,19 @@ class BinHopper:
         return half_gap / slope if slope > 0 else math.inf
 
     @property
+    def max_offset(self) -> float:
+        """The largest outlet_offset: the outlet's right end under the right bin wall."""
+        return 0.5 * (self.bin_width - self.outlet_width)
+
+    @property
+    def wall_angles(self) -> tuple[float, float]:
+        """The left and the right hopper wall's angle from the vertical (degrees): the
+        half-angle both for a concentric outlet; an offset one flattens the left wall and
+        steepens the right one (vertical at the largest offset)."""
+        run, H = self.max_offset, self.hopper_height
+        return tuple(math.degrees(math.atan2(run + s * self.outlet_offset, H)) for s in (1, -1))
+
+    @property
     def transition_y(self) -> float:
         """y of the bin-hopper transition."""
         return self.hopper_height
@@ -220,7 +246,8 @@ class BinHopper:
         return 0.5 * full if self.sectioned else full
 
     def half_width_at(self, y: float) -> float:
-        """Half-width of the fill region at height y (0 <= y <= top_y)."""
+        """Half-width of the fill region at height y (0 <= y <= top_y); an offset outlet
+        shifts the hopper's section, not its width."""
         if y >= self.hopper_height:
             return 0.5 * self.bin_width
         return 0.5 * self.outlet_width + y * math.tan(math.radians(self.half_angle))

@@ -111,14 +111,15 @@ class DesignCheck:
 
     def _profile(self, wall: str, discharge: bool) -> tuple[np.ndarray, np.ndarray]:
         name = self.names[wall]
-        y, p, _ = wall_profile(self.rows, name, self.filling_time)
+        centre = self.geometry.outlet_offset
+        y, p, _ = wall_profile(self.rows, name, self.filling_time, centre=centre)
         if not discharge:
             return y, p
         if not self.discharge_times:
             return y, np.full_like(p, np.nan)
         envelope = np.full_like(p, -np.inf)
         for t in self.discharge_times:
-            y_t, p_t, _ = wall_profile(self.rows, name, t)
+            y_t, p_t, _ = wall_profile(self.rows, name, t, centre=centre)
             if len(y_t) == len(y) and np.allclose(y_t, y):
                 envelope = np.maximum(envelope, p_t)
         return y, envelope
@@ -204,7 +205,8 @@ class DesignCheck:
                  "| | |", "|---|---|",
                  f"| geometry | {g.model}: bin {'diameter' if self.round else 'width'} "
                  f"{g.bin_width:g} m, fill height {g.fill_height:g} m, hopper half-angle "
-                 f"{g.half_angle:g} deg, outlet {g.outlet_width:g} m |",
+                 f"{g.half_angle:g} deg, outlet {g.outlet_width:g} m"
+                 + (_offset_note(g) if g.outlet_offset > 0 else "") + " |",
                  f"| material | phi = {m.phi:g} deg, rho = {m.rho:g} kg/m3; walls: bin mu_w = "
                  f"{self.mu_bin:g}, hopper mu_w = {self.mu_hopper:g} |",
                  f"| EN 1991-4 | K = 1.1 (1 - sin phi) = {self.K:.3f}; h/d = "
@@ -285,6 +287,16 @@ def flow_section(flow: dict | None) -> str:
     lines[-1] += ". Mass flow: the wall slides along its whole length and nothing in the "
     lines[-1] += "hopper is at rest; anything else is funnel flow."
     return "\n".join(lines + [""])
+
+
+def _offset_note(g) -> str:
+    """An eccentric plane outlet: EN 1991-4's curves are the concentric silo's, and each
+    height's computed value the mean of two walls that differ (per side:
+    benchmarks/eccentric_discharge.py, docs/eccentric-discharge.md)."""
+    left, right = g.wall_angles
+    return (f" offset by {g.outlet_offset:g} m (hopper walls at {left:.1f} and {right:.1f} "
+            "deg; EN's curves are the concentric silo's, the computed ones the mean of the "
+            "two sides)")
 
 
 def _kpa(value: float) -> str:

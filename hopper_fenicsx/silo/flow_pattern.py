@@ -18,7 +18,7 @@ from petsc4py import PETSc
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.scene.geometry import HOPPER_WALL, OUTLET
 # The share of the hopper wall's length next to each end that the sliding test leaves out.
-from hopper_fenicsx.silo.wall_measures import CORNER
+from hopper_fenicsx.silo.wall_measures import CORNER, right_side
 
 #: |v| below this share of the outlet's mean speed is at rest.
 STAGNANT_SHARE = 0.01
@@ -65,7 +65,8 @@ def flow_pattern(problem, wall_rows: list[dict]) -> dict | None:
     stagnant_share = still / total if total > 0 else 0.0
 
     sliding_share, stuck_y = comm.bcast(
-        _wall_sliding(wall_rows, hopper_wall, threshold) if comm.rank == 0 else None, root=0)
+        _wall_sliding(wall_rows, hopper_wall, threshold, geometry.outlet_offset)
+        if comm.rank == 0 else None, root=0)
     mass = sliding_share == 1.0 and stagnant_share < NO_ZONE
     return {
         "pattern": "mass flow" if mass else "funnel flow",
@@ -93,14 +94,15 @@ def _cell_volumes(ctx) -> np.ndarray:
     return owned
 
 
-def _wall_sliding(wall_rows: list[dict], hopper_wall: str, threshold: float):
+def _wall_sliding(wall_rows: list[dict], hopper_wall: str, threshold: float,
+                  centre: float = 0.0):
     """(share of the hopper wall's (the boundary `hopper_wall`'s) length that slides,
-    [y_low, y_high] of its stations that do not, or None). Each side of a full model is its
-    own wall line."""
+    [y_low, y_high] of its stations that do not, or None). Each side of a full model (parted
+    at the outlet's centre x = `centre`) is its own wall line."""
     total, sliding, stuck = 0.0, 0.0, []
-    for side in (-1.0, 1.0):
+    for right in (False, True):
         wall = sorted((r for r in wall_rows if r["wall"] == hopper_wall
-                       and np.sign(float(r["x"]) or 1.0) == side), key=lambda r: r["s"])
+                       and right_side(r, centre) == right), key=lambda r: r["s"])
         if not wall:
             continue
         ends = float(wall[0]["s"]), float(wall[-1]["s"])

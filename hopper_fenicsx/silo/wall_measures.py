@@ -28,15 +28,23 @@ def as_float(value) -> float:
         return math.nan
 
 
-def wall_profiles(rows: list[dict], t: float) -> dict:
+def right_side(row: dict, centre: float = 0.0) -> bool:
+    """Whether a full plane model's station is on its right wall line: right of the
+    outlet's centre x = `centre` (BinHopper.outlet_offset), which parts the two hopper
+    walls as well as the bin walls, wherever the outlet is."""
+    return as_float(row["x"]) > centre
+
+
+def wall_profiles(rows: list[dict], t: float, centre: float = 0.0) -> dict:
     """Per wall: (s grid, p_n, tau) at time t on GRID points along the wall, the facet
-    means of the two sides of a full model averaged (each side's own arc length)."""
+    means of the two sides of a full model averaged (each side's own arc length; the
+    sides parted at x = `centre`, the outlet's: see `right_side`)."""
     out = {}
     for wall in sorted({r["wall"] for r in rows}):
         sides = {}
         for r in rows:
             if r["wall"] == wall and abs(r["time"] - t) < 1e-9:
-                sides.setdefault(r["x"] > 0, []).append((r["s"], r["p_n_facet"], r["tau_facet"]))
+                sides.setdefault(right_side(r, centre), []).append((r["s"], r["p_n_facet"], r["tau_facet"]))
         if not sides:
             continue
         length = min(max(p[0] for p in side) for side in sides.values())
@@ -122,20 +130,21 @@ def transition_ends(rows: list[dict], walls: dict, transition_y: float) -> dict:
     return out
 
 
-def wall_profile(rows: list[dict], wall: str, time: float,
-                 column: str = "p_n_facet") -> tuple[np.ndarray, np.ndarray, bool]:
+def wall_profile(rows: list[dict], wall: str, time: float, column: str = "p_n_facet",
+                 centre: float = 0.0) -> tuple[np.ndarray, np.ndarray, bool]:
     """(y, pressure) of `wall` at `time`, sorted by y: `column` (p_n if it is absent).
 
-    Where both sides of a full model (x < 0 and x > 0) have a station at the same height
-    (y rounded to Y_DECIMALS), p_n is the mean of the two sides; otherwise the stations are
-    returned as they are.  The flag says whether any height was averaged.
+    Where both sides of a full model (parted at x = `centre`: `right_side`) have a station
+    at the same height (y rounded to Y_DECIMALS), p_n is the mean of the two sides;
+    otherwise the stations are returned as they are.  The flag says whether any height
+    was averaged.
     """
     groups: dict[float, dict[str, list[float]]] = {}
     for r in rows:
         if r["wall"] != wall or as_float(r["time"]) != time:
             continue
         y, x, p = as_float(r["y"]), as_float(r["x"]), as_float(r.get(column, r["p_n"]))
-        side = "left" if x < 0 else "right"
+        side = "right" if right_side(r, centre) else "left"
         groups.setdefault(round(y, Y_DECIMALS), {"left": [], "right": []})[side].append(p)
     ys, ps, averaged = [], [], False
     for y in sorted(groups):
