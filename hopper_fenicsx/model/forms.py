@@ -163,6 +163,9 @@ class FormContext:
     # same Functions), BDF2's combination of the last two levels otherwise.
     v_base: object = None
     stress_base: object = None
+    # The width of the friction return's smoothed corner (walls.FrictionWall), a share of
+    # the limit: 0 but in the solver's continuation stages (a Constant; None: always 0).
+    friction_smoothing: object = None
 
     def __post_init__(self):
         self.v_base = self.v_n if self.v_base is None else self.v_base

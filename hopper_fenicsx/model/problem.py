@@ -74,6 +74,7 @@ class Problem:
         self._step_dt = scene.time.dt  # the true length of the step being made
         # The solver's continuation retry (step.StepSolver.solve_with_continuation).
         self.continuation_viscosity = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
+        self.friction_smoothing = dolfinx.fem.Constant(self.mesh, PETSc.ScalarType(0.0))
         self.ctx = forms.FormContext(
             mesh=self.mesh, facet_tags=self.facet_tags, boundary_ids=boundary_ids,
             velocity_degree=degree, V=V, Q=Q, v=self.v, v_n=self.v_n,
@@ -85,7 +86,8 @@ class Problem:
                                                              dtype=PETSc.ScalarType)),
             E=scene.material.E, v_predicted=self.v_predicted,
             axisymmetric=scene.geometry.axisymmetric,
-            v_base=self._velocity_levels.base, stress_base=self._stress_levels.base)
+            v_base=self._velocity_levels.base, stress_base=self._stress_levels.base,
+            friction_smoothing=self.friction_smoothing)
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None

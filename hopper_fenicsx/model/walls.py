@@ -293,6 +293,16 @@ class FrictionWall(SlipWall):
         # The floor keeps the slip branch's derivative finite where the trial vanishes.
         magnitude = ufl.sqrt(squared + TIE_FLOOR * ctx.E ** 2)
         returned = ufl.conditional(ufl.gt(magnitude, limit), limit * trial / magnitude, trial)
+        width = ctx.friction_smoothing
+        if width is not None:
+            # In a continuation stage the corner between stick and slip is rounded (a smooth
+            # max of |trial| and the limit over width * limit), as the bulk is made viscous:
+            # where the trial is near the limit along a wall at its friction angle, Newton
+            # on the sharp corner flips nodes between the branches (docs/performance.md).
+            gap = magnitude - limit
+            rounded = 0.5 * (magnitude + limit + ufl.sqrt(gap * gap + (width * limit) ** 2
+                                                          + TIE_FLOOR * ctx.E ** 2))
+            returned = ufl.conditional(ufl.gt(width, 0.0), limit * trial / rounded, returned)
         # A tie (trial and limit both zero: an unloaded wall at rest, the first iterate of a
         # fill) has value zero on either branch but no derivative: the return is positively
         # homogeneous there, so which branch is right depends on the solution. The branch is

@@ -403,6 +403,7 @@ class StepSolver:
             self.snes.setJacobian(self._jacobian, self.operator, self.A)
             self.continuing = False
             p.continuation_viscosity.value = 0.0
+            p.friction_smoothing.value = 0.0
             self.residual_form, self.jacobian_form = p.residual_form, p.jacobian_form
         return dataclasses.replace(totals, converged=result.converged, reason=result.reason,
                                    residual=result.residual)
@@ -420,6 +421,7 @@ class StepSolver:
             while True:
                 final = exponent > last
                 p.continuation_viscosity.value = 0.0 if final else 10.0 ** -exponent * scale
+                p.friction_smoothing.value = 0.0 if final else 10.0 ** (-0.25 * exponent)
                 if final:
                     self.residual_form = p.residual_form
                     self.jacobian_form = p.jacobian_form
