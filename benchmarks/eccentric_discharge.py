@@ -79,11 +79,44 @@ def plane(folder: Path, scene) -> None:
                          f"{janssen / 1e3:.2f})")
         print(f"    t = {t:g} s: " + "   ".join(f"depth {s_:g} H: {c}"
                                                for s_, c in zip(DEPTHS, cells)))
+    print(f"    wrote {_plane_figure(folder, scene, rows).relative_to(folder)}")
+
+
+def _plane_figure(folder: Path, scene, rows: list[dict]) -> Path:
+    """Both bin walls' p_n (facet means) against height at the first and the last output
+    time, with Janssen's filling pressure."""
+    from hopper_fenicsx.outputs.figures import pyplot, save
+    g, m, wall = scene.geometry, scene.material, scene.boundary_with_role(BIN_WALL)
+    plt = pyplot()
+    fig, ax = plt.subplots(figsize=(7.5, 6.0))
+    times = sorted({r["time"] for r in rows})
+    for t, colour in ((times[0], "C0"), (times[-1], "C3")):
+        for right, style in ((False, "--"), (True, "-")):
+            side = sorted((r for r in rows if r["time"] == t
+                           and right_side(r, g.outlet_offset) == right), key=lambda r: r["y"])
+            ax.plot([_pressure(r) / 1e3 for r in side], [r["y"] for r in side], style,
+                    color=colour, label=f"t = {t:g} s, {'right' if right else 'left'} wall")
+    y = np.linspace(g.transition_y, g.top_y, 100)
+    janssen = janssen_pressure(g.top_y - y, m.rho, scene.loading.gravity, g.hydraulic_radius,
+                               scene.boundaries[wall].mu_w, m.lateral_pressure_ratio)
+    ax.plot(janssen / 1e3, y, ":", color="k", label=f"Janssen (filling, K = {m.lateral_pressure_ratio:.3f})")
+    ax.set_xlabel("bin-wall normal pressure p_n (kPa, facet means)")
+    ax.set_ylabel("height above the outlet y (m)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    left, right = g.wall_angles
+    return save(fig, folder / "figures" / "eccentric_plane.png",
+                f"{scene.name}: outlet offset {g.outlet_offset:g} m, hopper walls at "
+                f"{left:.0f} and {right:.0f} deg")
+
+
+def _pressure(row: dict) -> float:
+    return float(row.get("p_n_facet", row["p_n"]))
 
 
 def _at(y: float, rows: list[dict]) -> float:
     order = sorted(rows, key=lambda r: r["y"])
-    return float(np.interp(y, [r["y"] for r in order], [r["p_n"] for r in order]))
+    return float(np.interp(y, [r["y"] for r in order], [_pressure(r) for r in order]))
 
 
 if __name__ == "__main__":
