@@ -278,3 +278,23 @@ def test_multigrid_reaches_the_direct_solves_pressures(newton, shared_dir, comm)
     short = load_scene("discharge", COARSE + ["time.t_end=0.01", "solver.jacobian=newton"])
     direct = run_scene(short, shared_dir / "direct", comm, quiet=True)
     _assert_same_pressures(result, direct, 0.01, SAME_TO)  # GAMG at atol 1e-5: 3.9 atol
+
+
+@pytest.mark.parallel
+def test_rounded_friction_shortens_the_continuation_not_the_answer(shared_dir, comm,
+                                                                   monkeypatch):
+    """A fill over a 45-degree hopper (its walls near their friction angle) goes by
+    continuation in its first step; the stages' rounded stick-slip corner takes it in
+    fewer iterations (measured 45 against 66) to the sharp law's pressures (3.8e-5)."""
+    overrides = ["geometry.mesh_size=0.1", "geometry.half_angle=45",
+                 "output.xdmf=false", "output.figures=false"]
+    runs, default = {}, StepSolver.ROUNDING
+    for rounding in (default, None):
+        monkeypatch.setattr(StepSolver, "ROUNDING", rounding)
+        runs[rounding] = run_scene(load_scene("fill", overrides),
+                                   shared_dir / f"rounding_{rounding}", comm, quiet=True)
+    rounded, sharp = (read_csv(runs[k].directory / "history.csv")[0]
+                      for k in (default, None))
+    assert rounded["continuation"] == sharp["continuation"] == 1
+    assert rounded["iterations"] < 0.85 * sharp["iterations"]
+    _assert_same_pressures(runs[default], runs[None], 1.0, SAME_TO)

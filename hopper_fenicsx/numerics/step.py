@@ -352,6 +352,9 @@ class StepSolver:
     CONTINUATION_START, CONTINUATION_STEP, CONTINUATION_LAST = 0.0, 2.0, 4.0
     CONTINUATION_MIN_STEP = 0.25
     CONTINUATION_MAX = 8.0  # the smallest viscosity tried before giving up, 1e-8 E dt
+    # The stages' rounded friction corner: width 10^(-ROUNDING * e) of the limit (1, 0.32,
+    # 0.1 on the path above); None: the sharp law in every stage (docs/performance.md).
+    ROUNDING = 0.25
 
     def _first_iterate(self, x) -> None:
         """The step's first iterate (the problem's predictor) with the step's prescribed
@@ -421,7 +424,8 @@ class StepSolver:
             while True:
                 final = exponent > last
                 p.continuation_viscosity.value = 0.0 if final else 10.0 ** -exponent * scale
-                p.friction_smoothing.value = 0.0 if final else 10.0 ** (-0.25 * exponent)
+                p.friction_smoothing.value = 0.0 if final or self.ROUNDING is None \
+                    else 10.0 ** (-self.ROUNDING * exponent)
                 if final:
                     self.residual_form = p.residual_form
                     self.jacobian_form = p.jacobian_form
