@@ -15,7 +15,14 @@ from hopper_fenicsx.silo.eccentric_check import BESIDE, DEPTHS
 
 def plot_eccentric(path: Path, check) -> Path:
     plt = pyplot()
-    fig, axes = plt.subplots(1, len(DEPTHS), figsize=(5.0 * len(DEPTHS), 4.6), squeeze=False)
+    # The panels, and a row under them for one legend that hides no curve.
+    fig, axes = plt.subplots(2, len(DEPTHS), figsize=(5.0 * len(DEPTHS), 5.4), squeeze=False,
+                             gridspec_kw={"height_ratios": [1.0, 0.16]})
+    key = fig.add_subplot(axes[1, 0].get_gridspec()[1, :])
+    for ax in axes[1]:
+        ax.remove()
+    key.axis("off")
+    labelled = {}
     for ax, share in zip(axes[0], DEPTHS):
         filling = check.rings[(share, check.filling_time)]
         ax.plot(filling.angle, filling.p_n / 1e3, "o-", ms=3, lw=0.8, color="tab:blue",
@@ -49,7 +56,10 @@ def plot_eccentric(path: Path, check) -> Path:
         ax.set_ylabel("bin wall normal pressure $p_n$ (kPa)")
         ax.set_title(f"depth {filling.depth:.2f} m (z = {filling.z:.2f} m)", fontsize=10)
         ax.grid(alpha=0.3)
-        ax.legend(fontsize=7, loc="lower left")
+        labelled.update(zip(*reversed(ax.get_legend_handles_labels())))
+    labelled["wall sliding speed (right axis)"] = plt.Line2D([], [], ls=":", color="0.4")
+    key.legend(list(labelled.values()), list(labelled), loc="center", ncol=4, fontsize=8,
+               frameon=False)
     g = check.geometry
     return save(fig, path, f"{check.scene.name}: the bin wall around the circumference, "
                            f"outlet offset {g.outlet_offset:g} m, against EN 1991-4")
