@@ -189,3 +189,22 @@ def test_plot_discharge_figures_writes_three_pngs(tmp_path):
     paths = plot_discharge_figures(tmp_path / "no_rates", _synthetic_wall_rows(scene, [1.0]),
                                    [dict(time=1.0, converged=1)], scene)
     assert [p.name for p in paths] == ["fig3_bin_wall.png", "fig4_hopper_wall.png"]
+
+
+def test_a_3d_run_has_no_section_figures(tmp_path):
+    """Figs. 3-4 plot a section's wall against its height y: a 3-D run's rows (y
+    horizontal, z up) would draw every ring as a horizontal line, so a 3-D run writes its
+    discharge rate only, and says so in --explain's list (planned_figures)."""
+    from hopper_fenicsx.outputs.figures import planned_figures, plot_discharge_figures
+    from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
+    from hopper_fenicsx.scene.spec import load_scene
+    scene = load_scene("discharge_3d")
+    walls = [scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL)]
+    rows = [dict(time=0.1, wall=w, x=0.5 * math.cos(a), y=0.5 * math.sin(a), z=z, s=z,
+                 p_n=1e3 * z, tau=0.0) for w in walls for a in np.linspace(0, 6, 12)
+            for z in (0.5, 1.0, 1.5)]
+    history = [dict(time=0.1, converged=1, discharge_rate=1.0, inflow_rate=0.0)]
+    paths = plot_discharge_figures(tmp_path, rows, history, scene)
+    assert [p.name for p in paths] == ["discharge_rate.png"]
+    assert "fig3_bin_wall.png" not in planned_figures(scene, walls, gdim=3)
+    assert "fig3_bin_wall.png" in planned_figures(load_scene("discharge"), walls, gdim=2)

@@ -312,7 +312,9 @@ def plot_discharge_figures(directory: Path, wall_rows: list[dict], history_rows:
     directory = Path(directory)
     directory.mkdir(parents=True, exist_ok=True)
     paths = []
-    walls = {r["wall"] for r in wall_rows}
+    # Figs. 3-4 are a section's profiles against its height y; a 3-D run's walls are in
+    # wall_map.png (and a round silo's report, eccentric.png) instead.
+    walls = set() if wall_rows and "z" in wall_rows[0] else {r["wall"] for r in wall_rows}
     if scene.boundary_with_role(BIN_WALL) in walls:
         paths.append(plot_bin_wall(directory / "fig3_bin_wall.png", wall_rows, scene))
     if scene.boundary_with_role(HOPPER_WALL) in walls:
@@ -333,7 +335,8 @@ def planned_figures(scene, walls: list[str], gdim: int = 2) -> list[str]:
     if not scene.loading.quasi_static:
         names += [name for role, name in ((BIN_WALL, "fig3_bin_wall.png"),
                                           (HOPPER_WALL, "fig4_hopper_wall.png"))
-                  if scene.boundary_with_role(role) in walls] + ["discharge_rate.png"]
+                  if gdim == 2 and scene.boundary_with_role(role) in walls]
+        names.append("discharge_rate.png")
     return names
 
 

@@ -9,6 +9,14 @@ from hopper_fenicsx.silo import eccentric_check
 from hopper_fenicsx.silo.design import DesignCheck, applies, flow_section
 
 
+def kind(scene) -> str | None:
+    """Which report a run of `scene` writes: "round_3d" (the circumferential check and
+    figures/eccentric.png), "design" (zone by zone, figures/design.png) or None."""
+    if eccentric_check.applies(scene):
+        return "round_3d"
+    return "design" if applies(scene) else None
+
+
 def write_report(directory: Path, scene, wall_rows: list[dict], figure: bool = True,
                  flow: dict | None = None) -> list:
     """report.md (and figures/design.png) into `directory`; the paths written, none where

@@ -33,11 +33,14 @@ def files(problem) -> list[tuple[str, str]]:
     out += [("summary.json", "counts, times, equilibrium error, terms, what was left out, "
              "stated errors"), ("scene.toml", "the scene as run"),
             (checkpoint.FILE, "the committed state, for --resume")]
-    if report.applies(problem.scene):
-        out.append(("report.md", "the wall pressures against EN 1991-4, zone by zone"))
+    written = report.kind(scene)
+    if written:
+        out.append(("report.md", "the bin wall around the circumference against EN 1991-4's "
+                    "filling and eccentric-discharge pressures" if written == "round_3d" else
+                    "the wall pressures against EN 1991-4, zone by zone"))
     figures = planned_figures(scene, [b.name for b in problem.walls], gdim)
-    if figures and report.applies(scene):
-        figures.append("design.png")
+    if figures and written:
+        figures.append("eccentric.png" if written == "round_3d" else "design.png")
     if figures:
         out.append(("figures/", ", ".join(figures)))
     return out
