@@ -32,7 +32,8 @@ MEASURES = ("segment_normal", "profile")
 PARTS = ("segment_normal_away", "profile_away", "transition")
 # Keys the scene language gained after the stored studies ran, left out of the fingerprint
 # at the value that is the scene those studies ran (section, key) -> value.
-NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {}}
+NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {},
+           ("geometry", "outlet_offset"): 0.0}
 # The time integrator of each temporal family (the time scheme is a study knob).
 SCHEMES = {"dt": None, "bdf2": "bdf2"}
 

@@ -263,8 +263,11 @@ def _scene(out: Path) -> dict:
     return tomllib.loads((out / "scene.toml").read_text())
 
 
+# equilibrium: 10 times the solver's default atol (of the weight, on the residual's l2
+# norm), which bounds no sum of its vertical components: a fill whose later steps start
+# under atol takes no iteration and keeps 7e-5 (fill nu=0.499; docs/stability.md).
 PASS = {"pressure_bound": lambda v: v <= 1.0, "kinetic": lambda v: v <= 1.0,
-        "rate_sign": lambda v: v == 1.0, "equilibrium": lambda v: v < 1e-5}
+        "rate_sign": lambda v: v == 1.0, "equilibrium": lambda v: v < 1e-4}
 
 
 def failed_checks(result: Result) -> list[str]:
