@@ -40,8 +40,8 @@ def main() -> None:
             plane(folder, scene)
             continue
         if not applies(scene):
-            sys.exit(f"{folder}: not a round 3-D silo with a bin wall and phi > 0, nor a "
-                 "plane full model")
+            sys.exit(f"{folder}: not a round 3-D silo with a bin wall and phi > 0, "
+                     "nor a plane full model")
         rows = read_csv(folder / "wall_pressure.csv")
         written = write_report(folder, scene, rows, figure=True)
         check = EccentricCheck(scene, rows)
@@ -99,7 +99,8 @@ def _plane_figure(folder: Path, scene, rows: list[dict]) -> Path:
     y = np.linspace(g.transition_y, g.top_y, 100)
     janssen = janssen_pressure(g.top_y - y, m.rho, scene.loading.gravity, g.hydraulic_radius,
                                scene.boundaries[wall].mu_w, m.lateral_pressure_ratio)
-    ax.plot(janssen / 1e3, y, ":", color="k", label=f"Janssen (filling, K = {m.lateral_pressure_ratio:.3f})")
+    ax.plot(janssen / 1e3, y, ":", color="k",
+            label=f"Janssen (filling, K = {m.lateral_pressure_ratio:.3f})")
     ax.set_xlabel("bin-wall normal pressure p_n (kPa, facet means)")
     ax.set_ylabel("height above the outlet y (m)")
     ax.grid(alpha=0.3)

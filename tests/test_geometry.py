@@ -14,6 +14,7 @@ from hopper_fenicsx.mesh.geometry import (
     physical_names,
     write_msh,
 )
+from hopper_fenicsx.scene.geometry import HOPPER_WALL, OUTLET
 
 MESH_DIR = Path(__file__).resolve().parent.parent / "meshes"
 
@@ -136,7 +137,7 @@ def test_boundary_lengths(default_mesh):
     bin_wall = segment_lengths(x, groups[(1, BOUNDARY_TAGS["bin_wall"])]).sum()
     assert bin_wall == pytest.approx(sides * geom.fill_height, rel=1e-12)
     slant = geom.hopper_height / math.cos(math.radians(geom.half_angle))
-    hopper = segment_lengths(x, groups[(1, BOUNDARY_TAGS["hopper_wall"])]).sum()
+    hopper = segment_lengths(x, groups[(1, BOUNDARY_TAGS[HOPPER_WALL])]).sum()
     assert hopper == pytest.approx(sides * slant, rel=1e-12)
     if half:
         sym_nodes = np.unique(groups[(1, BOUNDARY_TAGS["symmetry"])])
@@ -197,14 +198,14 @@ def test_an_offset_outlet_shears_the_hopper(tmp_path, offset):
     lengths follow from wall_angles, the right one vertical at the largest offset."""
     geom = BinHopper(outlet_offset=offset, mesh_size=0.1)
     x, groups = read_msh41(write_msh(geom, tmp_path / "offset.msh"))
-    outlet = x[np.unique(groups[(1, BOUNDARY_TAGS["outlet"])]), 0]
+    outlet = x[np.unique(groups[(1, BOUNDARY_TAGS[OUTLET])]), 0]
     assert (outlet.min(), outlet.max()) == pytest.approx(
         (offset - 0.5 * geom.outlet_width, offset + 0.5 * geom.outlet_width), abs=1e-12)
     assert np.abs(triangle_areas(x, groups[(2, 1)])).sum() == pytest.approx(geom.area, rel=1e-10)
     left, right = geom.wall_angles
     assert left > geom.half_angle > right
     slants = sum(geom.hopper_height / math.cos(math.radians(a)) for a in (left, right))
-    hopper = segment_lengths(x, groups[(1, BOUNDARY_TAGS["hopper_wall"])]).sum()
+    hopper = segment_lengths(x, groups[(1, BOUNDARY_TAGS[HOPPER_WALL])]).sum()
     assert hopper == pytest.approx(slants, rel=1e-12)
     assert (right == pytest.approx(0.0, abs=1e-12)) == (offset == geom.max_offset)
 

@@ -9,6 +9,7 @@ from petsc4py import PETSc
 from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
 from hopper_fenicsx.scene.spec import SolverSpec, TimeSpec
 from hopper_fenicsx.numerics.step import StepSolver
 from hopper_fenicsx.numerics.time_stepping import TimeStepper
@@ -176,7 +177,9 @@ def test_a_doubled_step_over_its_budget_is_halved_at_once(shared_dir, comm, monk
 
 def _pressures(result, t):
     rows = read_csv(result.directory / "wall_pressure.csv")
-    return {wall: station_pressures(rows, wall, t) for wall in ("bin_wall", "hopper_wall")}
+    scene = result.problem.scene
+    return {wall: station_pressures(rows, wall, t)
+            for wall in map(scene.boundary_with_role, (BIN_WALL, HOPPER_WALL))}
 
 
 @pytest.fixture(scope="module")

@@ -35,16 +35,15 @@ def right_side(row: dict, centre: float = 0.0) -> bool:
     return as_float(row["x"]) > centre
 
 
-def wall_profiles(rows: list[dict], t: float, centre: float = 0.0) -> dict:
+def wall_profiles(rows: list[dict], t: float) -> dict:
     """Per wall: (s grid, p_n, tau) at time t on GRID points along the wall, the facet
-    means of the two sides of a full model averaged (each side's own arc length; the
-    sides parted at x = `centre`, the outlet's: see `right_side`)."""
+    means of the two sides of a full model averaged (each side's own arc length)."""
     out = {}
     for wall in sorted({r["wall"] for r in rows}):
         sides = {}
         for r in rows:
             if r["wall"] == wall and abs(r["time"] - t) < 1e-9:
-                sides.setdefault(right_side(r, centre), []).append((r["s"], r["p_n_facet"], r["tau_facet"]))
+                sides.setdefault(right_side(r), []).append((r["s"], r["p_n_facet"], r["tau_facet"]))
         if not sides:
             continue
         length = min(max(p[0] for p in side) for side in sides.values())
@@ -143,7 +142,7 @@ def wall_profile(rows: list[dict], wall: str, time: float, column: str = "p_n_fa
     for r in rows:
         if r["wall"] != wall or as_float(r["time"]) != time:
             continue
-        y, x, p = as_float(r["y"]), as_float(r["x"]), as_float(r.get(column, r["p_n"]))
+        y, p = as_float(r["y"]), as_float(r.get(column, r["p_n"]))
         side = "right" if right_side(r, centre) else "left"
         groups.setdefault(round(y, Y_DECIMALS), {"left": [], "right": []})[side].append(p)
     ys, ps, averaged = [], [], False
