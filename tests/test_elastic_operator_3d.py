@@ -188,10 +188,14 @@ def gamg_iterations(n: int, degree: int, modes: bool = True) -> int:
 def test_gamg_iterations_bounded_3d(degree, sizes):
     """With the six modes GAMG's iteration count stays bounded as h halves twice, and the
     rotations are what keeps it so: with the translations alone (GAMG's default for a
-    block size of 3) the finest mesh takes many more."""
+    block size of 3) the finest mesh takes many more.
+
+    The counts move by a few from run to run under MPI (GAMG's parallel aggregation) and
+    between PETSc 3.18 and 3.22: measured growth over the two halvings 1.2-1.62x, and
+    translations alone 1.55-2.1x the count with the modes, so the bounds are 1.8x and 1.4x."""
     counts = [gamg_iterations(n, degree) for n in sizes]
-    assert max(counts) <= 1.6 * counts[0], counts
-    assert gamg_iterations(sizes[-1], degree, modes=False) >= 1.5 * counts[-1], counts
+    assert max(counts) <= 1.8 * counts[0], counts
+    assert gamg_iterations(sizes[-1], degree, modes=False) >= 1.4 * counts[-1], counts
 
 
 def test_point_twins_embed_the_plane():
