@@ -301,3 +301,17 @@ def test_rounded_friction_shortens_the_continuation_not_the_answer(shared_dir, c
     assert rounded["continuation"] == sharp["continuation"] == 1
     assert rounded["iterations"] < 0.85 * sharp["iterations"]
     _assert_same_pressures(runs[default], runs[None], 1.0, SAME_TO)
+
+
+def test_auto_takes_the_multigrid_for_a_large_3d_mesh_only():
+    """solver.linear = "auto" (the default): the multigrid for a 3-D mesh past
+    AUTO_MULTIGRID_DOFS velocity dofs, the LU for a smaller one and for any section; a
+    chosen solver is kept whatever the mesh."""
+    from hopper_fenicsx.scene.tables import AUTO_MULTIGRID_DOFS
+    spec = SolverSpec()
+    assert spec.linear == "auto"
+    assert spec.resolved(3, AUTO_MULTIGRID_DOFS + 1).linear == "amg"
+    assert spec.resolved(3, AUTO_MULTIGRID_DOFS).linear == "direct"
+    assert spec.resolved(2, 100 * AUTO_MULTIGRID_DOFS).linear == "direct"
+    for chosen in ("direct", "krylov", "amg"):
+        assert SolverSpec(linear=chosen).resolved(3, 10 * AUTO_MULTIGRID_DOFS).linear == chosen

@@ -95,12 +95,14 @@ def write_block_mesh(path):
         gmsh.finalize()
 
 
-def run(shared_dir, comm, mu_w, case, tag):
+def run(shared_dir, comm, mu_w, case, tag, solver=""):
+    """The box's run in `shared_dir / tag`; `solver`: a [solver] table's lines."""
     folder = shared_dir / tag
     if comm.rank == 0:
         folder.mkdir()
         write_block_mesh(folder / "block.msh")
-        (folder / "scene.toml").write_text(SCENE.format(mu_w=mu_w, **case))
+        text = SCENE.format(mu_w=mu_w, **case)
+        (folder / "scene.toml").write_text(text + (f"[solver]\n{solver}\n" if solver else ""))
     comm.Barrier()
     scene = load_scene(str(folder / "scene.toml"))
     result = run_scene(scene, folder / "out", comm, quiet=True)
@@ -148,3 +150,24 @@ def test_box_held_by_friction_stays_at_rest(shared_dir, comm):
     assert np.mean([r["slip"] for r in wall]) < 0.25
     assert -force @ fall < 0.9 * 0.8 * force @ normal
     assert max(abs(r["v_t"]) for r in wall) < 1e-12
+
+
+def test_multigrid_slides_the_box_as_the_lu_does(shared_dir, comm):
+    """GMRES with GAMG (both Debians have it; the six modes as near-nullspace, the finest
+    level smoothed by SOR) along the sliding box's Newton path: a matrix whose friction
+    limit is frozen preconditions the Jacobian, whose slip branch's mu_w k s n^T makes
+    diagonal entries negative. Every step converges at the LU's step length in the LU's
+    iterations, in at most 120 GMRES iterations each (measured 51 on average, 60 at most;
+    before the frozen limit, no solve came below 1e-6 in 200 and the first step failed), to
+    the LU's velocities."""
+    direct, wall, _, history = run(shared_dir, comm, 0.4, SLIDING, "slide_lu",
+                                   'linear = "direct"')
+    amg, amg_wall, _, amg_history = run(shared_dir, comm, 0.4, SLIDING, "slide_amg",
+                                        'linear = "amg"\npetsc = "-pc_type gamg"')
+    assert amg.summary["linear_solver"] == "amg"
+    assert amg.summary["retries"] == 0
+    assert [h["dt"] for h in amg_history] == [h["dt"] for h in history]
+    assert amg.summary["iterations"] == direct.summary["iterations"]
+    assert all(h["linear_iterations"] <= 120 * h["iterations"] for h in amg_history)
+    v_t, amg_v_t = (np.array([r["v_t"] for r in w]) for w in (wall, amg_wall))
+    assert np.abs(amg_v_t - v_t).max() <= 1e-6 * np.abs(v_t).max()

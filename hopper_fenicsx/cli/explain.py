@@ -52,7 +52,7 @@ def describe(problem, preceding: str | None = None) -> str:
         lines.append(f"  {b.name}: kind {scene.boundaries[b.name].kind}, built as "
                      f"{type(b).__name__}; {state}")
     lines += ["", "outputs:", *(f"  {name}: {what}" for name, what in run_folder.files(problem))]
-    solver_lines = solver_options.describe(problem, problem.scene.solver)
+    solver_lines = solver_options.describe(problem, problem.solver)
     lines += ["", "solver:", *(f"  {line}" for line in solver_lines)]
     footprint = footprints.footprint(problem)
     lines += ["", f"footprint: {footprint['terms']} terms, residual {footprint['residual_nodes']} "

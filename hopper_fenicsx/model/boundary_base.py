@@ -40,6 +40,12 @@ class Boundary:
     def terms(self) -> dict:
         return {}
 
+    def preconditioner_terms(self) -> dict:
+        """The terms whose derivative is the multigrid's preconditioning matrix (only
+        `solver.linear = "amg"` asks): the terms themselves unless a kind's derivative would
+        make that matrix indefinite."""
+        return self.terms()
+
     def dirichlet(self) -> list:
         return []
 

@@ -166,6 +166,10 @@ class FormContext:
     # The width of the friction return's smoothed corner (walls.FrictionWall), a share of
     # the limit: 0 but in the solver's continuation stages (a Constant; None: always 0).
     friction_smoothing: object = None
+    # A copy of v made where the multigrid's preconditioning matrix is assembled
+    # (Problem.before_jacobian): the friction limit of that matrix's form is read at it, so
+    # that it has no derivative (walls.FrictionWall.preconditioner_terms). None: no such form.
+    v_frozen: object = None
 
     def __post_init__(self):
         self.v_base = self.v_n if self.v_base is None else self.v_base

@@ -11,6 +11,7 @@ its committed state for a checkpoint or the next scene, and its initial velocity
 from __future__ import annotations
 
 import contextlib
+import dataclasses
 import time
 from pathlib import Path
 
@@ -28,6 +29,15 @@ from hopper_fenicsx.model.measures import Measures
 from hopper_fenicsx.model.time_scheme import Levels, step_weights
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.scene.geometry import OUTLET, TOP
+
+
+@dataclasses.dataclass(frozen=True)
+class StepForms:
+    """The compiled forms a step assembles: its residual, the Jacobian (the matrix with the
+    tangent floor), and the multigrid's preconditioning matrix (None: the Jacobian)."""
+    residual: object
+    jacobian: object
+    preconditioner: object = None
 
 
 class Problem:
@@ -55,6 +65,10 @@ class Problem:
         Q = compat.quadrature_space(self.mesh, forms.quadrature_degree(degree),
                                     forms.stress_components(self.mesh.geometry.dim))
         self.v = dolfinx.fem.Function(V, name="velocity")
+        # The scene's solver with "auto" resolved for this mesh: what the step solver and
+        # the preconditioner's form below go by.
+        self.solver = scene.solver.resolved(
+            self.mesh.geometry.dim, V.dofmap.index_map.size_global * V.dofmap.index_map_bs)
         self.v_n = dolfinx.fem.Function(V)
         # The last step's base velocity and dt_eff (backward Euler: v^(n-1) and dt), kept by
         # commit for measures.momentum_rate_vertical (a scene with inertia only).
@@ -87,7 +101,8 @@ class Problem:
             E=scene.material.E, v_predicted=self.v_predicted,
             axisymmetric=scene.geometry.axisymmetric,
             v_base=self._velocity_levels.base, stress_base=self._stress_levels.base,
-            friction_smoothing=self.friction_smoothing)
+            friction_smoothing=self.friction_smoothing,
+            v_frozen=dolfinx.fem.Function(V) if self.solver.linear == "amg" else None)
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
@@ -106,13 +121,40 @@ class Problem:
         self.levels = [self._velocity_levels, self._stress_levels,
                        *(level for b in self.boundaries for level in b.levels())]
 
-        self.terms = forms.bulk_terms(self.ctx, self.material, scene, self.plan)
+        bulk = forms.bulk_terms(self.ctx, self.material, scene, self.plan)
+        self.terms = dict(bulk)
         for boundary in self.boundaries:
             self.terms.update(boundary.terms())
+        # The multigrid's preconditioning matrix: the Jacobian of the boundaries' own
+        # preconditioner terms (Boundary.preconditioner_terms); None: the Jacobian itself.
+        self._preconditioner_terms = None
+        if self.ctx.v_frozen is not None:
+            self._preconditioner_terms = dict(bulk)
+            for boundary in self.boundaries:
+                self._preconditioner_terms.update(boundary.preconditioner_terms())
         residual = forms.residual(self.terms)
-        self.residual_form = dolfinx.fem.form(residual)
-        self.jacobian_form = dolfinx.fem.form(self.jacobian(residual, preconditioner=True))
+        self.forms = self._compile(residual, self._preconditioner_terms)
         self.exact_jacobian = self.jacobian(residual, preconditioner=False)
+
+    def _compile(self, residual, preconditioner_terms, extra=None) -> StepForms:
+        """The step's compiled forms for `residual`; `extra`: a term added to both it and
+        the preconditioner's residual (the continuation's viscosity)."""
+        preconditioner = None
+        if preconditioner_terms is not None:
+            other = forms.residual(preconditioner_terms)
+            other = other if extra is None else other + extra
+            preconditioner = dolfinx.fem.form(self.jacobian(other, preconditioner=True))
+        return StepForms(dolfinx.fem.form(residual),
+                         dolfinx.fem.form(self.jacobian(residual, preconditioner=True)),
+                         preconditioner)
+
+    @property
+    def residual_form(self):
+        return self.forms.residual
+
+    @property
+    def jacobian_form(self):
+        return self.forms.jacobian
 
     def jacobian(self, residual, preconditioner: bool):
         """The residual's derivative in v. A returned stress is data to UFL, so the
@@ -122,16 +164,15 @@ class Problem:
         stress_jacobian = self.material.stress_jacobian(self.ctx, trial, preconditioner)
         return jacobian if stress_jacobian is None else jacobian + stress_jacobian
 
-    def continuation_forms(self):
-        """(residual, Jacobian) forms with the artificial viscosity term
+    def continuation_forms(self) -> StepForms:
+        """The step's forms with the artificial viscosity term
         `continuation_viscosity grad v : grad w` of the solver's continuation retry;
         compiled on first use, since most runs never need them."""
         if self._continuation_forms is None:
             ctx = self.ctx
             term = self.continuation_viscosity * ctx.gradient_product(ctx.v, ctx.w) * ctx.dx
-            residual = forms.residual(self.terms) + term
-            self._continuation_forms = (dolfinx.fem.form(residual), dolfinx.fem.form(
-                self.jacobian(residual, preconditioner=True)))
+            self._continuation_forms = self._compile(forms.residual(self.terms) + term,
+                                                     self._preconditioner_terms, term)
         return self._continuation_forms
 
     def jacobian_action_form(self, direction):
@@ -186,6 +227,8 @@ class Problem:
 
     def before_jacobian(self) -> None:
         start = time.perf_counter()
+        if self.ctx.v_frozen is not None:
+            self.ctx.v_frozen.x.array[:] = self.v.x.array
         self.material.update_tangent()
         self.return_map_seconds += time.perf_counter() - start
 

@@ -275,8 +275,10 @@ class FrictionWall(SlipWall):
         self._ties = None
         self._slipping = np.zeros(len(self.entries.blocks), bool)
 
-    def friction_traction(self):
-        """The returned tangential traction at the quadrature points (UFL)."""
+    def friction_traction(self, frozen_limit: bool = False):
+        """The returned tangential traction at the quadrature points (UFL); `frozen_limit`:
+        its limit mu_w p_n read at ctx.v_frozen, a copy of the iterate, so without the
+        derivative in the normal velocity (preconditioner_terms)."""
         ctx = self.ctx
         n = self.normal
         history = self.friction_levels.base
@@ -286,6 +288,8 @@ class FrictionWall(SlipWall):
 
         trial = tangential(history) - self.stiffness * ctx.dt * tangential(ctx.v)
         p_n = self.normal_pressure()
+        if frozen_limit:
+            p_n = ufl.replace(p_n, {ctx.v: ctx.v_frozen})
         # Written with ge() rather than max_value so that an unloaded wall (p_n = 0, as at the
         # start of filling) still linearises the friction's growth with the pressure.
         limit = self._mu_w_form * ufl.conditional(ufl.ge(p_n, 0.0), p_n, 0.0)
@@ -348,11 +352,22 @@ class FrictionWall(SlipWall):
     def traction(self):
         return super().traction() + self.friction_traction()
 
-    def terms(self):
+    def terms(self, frozen_limit: bool = False):
         terms = super().terms()
         terms[f"wall_friction:{self.name}"] = (
-            -ufl.dot(self.friction_traction(), self.ctx.w) * self.ctx.ds(self.name, nodal=self.rule or True))
+            -ufl.dot(self.friction_traction(frozen_limit), self.ctx.w)
+            * self.ctx.ds(self.name, nodal=self.rule or True))
         return terms
+
+    def preconditioner_terms(self):
+        """The terms with the friction limit frozen at the iterate. On the slip branch the
+        returned traction's derivative in the normal velocity, mu_w k dt s n^T at a node (s
+        the slip direction), is as large as the penalty's own and unsymmetric: where s and
+        n lean against each other it makes diagonal entries negative, on which GAMG's
+        Jacobi and SOR smoothers diverge. Without it the matrix is the stick or slip
+        return's in the wall's plane and the penalty's across it; GMRES applies the exact
+        Jacobian, to which the missing part is a rank-one term a node."""
+        return self.terms(frozen_limit=True)
 
     def traction_form(self, direction):
         """The wall's normal push with its own rule, the friction with the nodal one."""

@@ -50,6 +50,29 @@ def amg_preconditioner() -> str:
     return "ml" if PETSc.Sys.hasExternalPackage("ml") else "gamg"
 
 
+def smooth_finest_level_by_sor(ksp) -> None:
+    """Set up the multigrid of `ksp` (its operators set) and smooth its finest level by
+    symmetric Gauss-Seidel (Richardson/SOR), the coarser ones keeping Chebyshev/Jacobi;
+    nothing unless the preconditioner is GAMG.
+
+    At a wall node the penalty ties the node's components along the wall's normal, which
+    need not lie along an axis: point Jacobi smooths nothing there in the wall's plane
+    (GAMG with Chebyshev/Jacobi on the 3-D silo: no convergence in 300 GMRES iterations;
+    with this, 31), while Gauss-Seidel sweeps through the node. The coarse levels cannot
+    take SOR: the six modes leave singular aggregates there, zero pivots to it."""
+    pc = ksp.getPC()
+    if pc.getType() != "gamg":
+        return
+    pc.setUp()
+    levels = pc.getMGLevels()
+    if levels < 2:
+        return
+    smoother = pc.getMGSmoother(levels - 1)
+    if smoother.getPC().getType() != "sor":
+        smoother.setType("richardson")
+        smoother.getPC().setType("sor")
+
+
 def _rigid_motions(x: np.ndarray, gdim: int) -> list[np.ndarray]:
     """The rigid velocities at points x (N, 3) as (N, gdim) arrays: the translations, then
     the rotations about the origin (about z in 2-D; about z, x and y in 3-D)."""

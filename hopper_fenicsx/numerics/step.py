@@ -24,7 +24,7 @@ from petsc4py import PETSc
 
 from hopper_fenicsx.platform import compat
 from hopper_fenicsx.numerics.linear import (JacobianAction, _FactorisationCounter, direct_lu,
-                                            rigid_body_modes)
+                                            rigid_body_modes, smooth_finest_level_by_sor)
 from hopper_fenicsx.numerics.options import (_options, _PrefixedOptions, line_search_for,
                                              parse_petsc_options)
 
@@ -100,6 +100,7 @@ class StepSolver:
 
     def __init__(self, problem, spec, force_scale: float):
         self.problem = problem
+        spec = spec.resolved(problem.mesh.geometry.dim, problem.dofs)  # as the problem's
         self.spec = spec
         self.jacobian_assemblies = 0
         self.residual_evaluations = 0
@@ -112,6 +113,9 @@ class StepSolver:
         self.line_search = line_search_for(spec, problem)
         values = _options(spec, force_scale, self.line_search)
         self.options = _PrefixedOptions(values)
+        # GAMG's finest level smoothed by SOR (linear.smooth_finest_level_by_sor), unless
+        # solver.petsc chooses the levels' smoothers itself.
+        self._sor_on_finest_level = spec.linear == "amg" and "mg_levels" not in spec.petsc
         self.divergence_factor = float(values["snes_divergence_tolerance"])
         self._make_operators()
         self._make_snes()
@@ -130,7 +134,7 @@ class StepSolver:
         self._predictor = None  # a KSP of its own for the tie predictor, made when needed
         # The forms the callbacks assemble: the problem's, or during a continuation retry
         # the same with the artificial viscosity term (compiled on first use).
-        self.residual_form, self.jacobian_form = problem.residual_form, problem.jacobian_form
+        self.forms = problem.forms
         self.continuing = False
 
     def _make_operators(self) -> None:
@@ -140,11 +144,18 @@ class StepSolver:
         comm = problem.comm
         self.A = dolfinx.fem.petsc.create_matrix(problem.jacobian_form)
         self.A.setOptionsPrefix(prefix + "jacobian_")
+        # The matrix the preconditioner is built from: A, or for the multigrid the Jacobian
+        # of the problem's preconditioner terms (Problem.forms.preconditioner).
+        self.P = self.A
+        if problem.forms.preconditioner is not None:
+            self.P = dolfinx.fem.petsc.create_matrix(problem.forms.preconditioner)
+            self.P.setOptionsPrefix(prefix + "preconditioner_")
         self._near_nullspace = None
         if spec.linear == "amg":
             self._near_nullspace = rigid_body_modes(problem.ctx.V)
             self.A.setNearNullSpace(self._near_nullspace)
-        self.operator = self.A  # what the Krylov method applies; A preconditions it
+            self.P.setNearNullSpace(self._near_nullspace)
+        self.operator = self.A  # what the Krylov method applies; P preconditions it
         if self.krylov:
             self.operator = PETSc.Mat().createPython(self.A.getSizes(), JacobianAction(problem),
                                                      comm=comm)
@@ -157,7 +168,7 @@ class StepSolver:
         self.snes = PETSc.SNES().create(self.problem.comm)
         self.snes.setOptionsPrefix(self.options.prefix)
         self.snes.setFunction(self._residual, self.b)
-        self.snes.setJacobian(self._jacobian, self.operator, self.A)
+        self.snes.setJacobian(self._jacobian, self.operator, self.P)
         self.snes.setFromOptions()
         self.snes.getKSP().setFromOptions()
         self.snes.setMonitor(self._record_norm)
@@ -178,8 +189,8 @@ class StepSolver:
         p = self.problem
         with np.errstate(all="ignore"):  # a diverging iterate is reported, not warned about
             p.before_residual()
-        dolfinx.fem.petsc.assemble_vector(b, self.residual_form)
-        compat.apply_lifting(b, [self.jacobian_form], [p.bcs], [x], -1.0)
+        dolfinx.fem.petsc.assemble_vector(b, self.forms.residual)
+        compat.apply_lifting(b, [self.forms.jacobian], [p.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
         compat.set_bc(b, p.bcs, x, -1.0)
         self.assembly_seconds += timer.perf_counter() - start
@@ -249,11 +260,15 @@ class StepSolver:
         return len(norms) >= 2 and norms[-1] > self.spec.refresh_ratio * norms[-2]
 
     def _jacobian(self, snes, x, A, P):
-        """P: the assembled Jacobian (factorised). A: the operator, P itself, or the exact
-        action (`linear = "krylov"`) or PETSc's finite differences (`-snes_mf_operator`),
-        both of which follow the current iterate x."""
-        if A.handle != P.handle:
-            A.assemble()  # sets the base point of -snes_mf_operator; a no-op for ours
+        """Assemble the Jacobian self.A and, for the multigrid, its preconditioning matrix
+        self.P (the one SNES passes as P; A itself otherwise). A: the operator, self.A, or
+        the exact action (`linear = "krylov"`) or PETSc's finite differences
+        (`-snes_mf_operator`), both of which follow the current iterate x."""
+        if A.handle not in (self.A.handle, P.handle):
+            # sets the base point of -snes_mf_operator; a no-op for the exact action. Never
+            # self.A: assembling it before its first values would compress its preallocated
+            # pattern away, and the values assembled into it later would be dropped.
+            A.assemble()
         assemble = self._wants_jacobian()
         if not (assemble or self.krylov):  # only the exact action reads a fresh tangent
             return
@@ -265,9 +280,17 @@ class StepSolver:
             self.assembly_seconds += timer.perf_counter() - start
             return
         self._have_jacobian = True
-        P.zeroEntries()
-        dolfinx.fem.petsc.assemble_matrix(P, self.jacobian_form, self.problem.bcs)
-        P.assemble()
+        pairs = [(self.A, self.forms.jacobian)]
+        if self.P is not self.A:
+            pairs.append((self.P, self.forms.preconditioner))
+        for matrix, form in pairs:
+            matrix.zeroEntries()
+            dolfinx.fem.petsc.assemble_matrix(matrix, form, self.problem.bcs)
+            matrix.assemble()
+        if self._sor_on_finest_level:
+            ksp = self.snes.getKSP()
+            ksp.setOperators(A, self.P)
+            smooth_finest_level_by_sor(ksp)
         self._assembled_dt = float(self.problem.ctx.dt.value)
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start
@@ -394,20 +417,20 @@ class StepSolver:
         p = self.problem
         scale = p.scene.material.E * float(p.ctx.dt.value)
         self.continuing = True
-        self.residual_form, self.jacobian_form = p.continuation_forms()
+        self.forms = p.continuation_forms()
         # The matrix-free action knows nothing of the continuation term: the stages solve
         # with the assembled Jacobian, which is assembled every iteration meanwhile.
-        self.snes.setJacobian(self._jacobian, self.A, self.A)
+        self.snes.setJacobian(self._jacobian, self.A, self.P)
         rtol, atol, stol, max_it = self.snes.getTolerances()
         try:
             totals, result = self._continuation_stages(scale, rtol)
         finally:
             self.snes.setTolerances(rtol=rtol, atol=atol, stol=stol, max_it=max_it)
-            self.snes.setJacobian(self._jacobian, self.operator, self.A)
+            self.snes.setJacobian(self._jacobian, self.operator, self.P)
             self.continuing = False
             p.continuation_viscosity.value = 0.0
             p.friction_smoothing.value = 0.0
-            self.residual_form, self.jacobian_form = p.residual_form, p.jacobian_form
+            self.forms = p.forms
         return dataclasses.replace(totals, converged=result.converged, reason=result.reason,
                                    residual=result.residual)
 
@@ -427,8 +450,7 @@ class StepSolver:
                 p.friction_smoothing.value = 0.0 if final or self.ROUNDING is None \
                     else 10.0 ** (-self.ROUNDING * exponent)
                 if final:
-                    self.residual_form = p.residual_form
-                    self.jacobian_form = p.jacobian_form
+                    self.forms = p.forms
                 # An intermediate stage only has to bring the next one into Newton's
                 # basin: three digits of its own residual; the last stage all of them.
                 self.snes.setTolerances(rtol=rtol if final else max(rtol, 1e-3))
@@ -451,7 +473,7 @@ class StepSolver:
                     if last >= self.CONTINUATION_MAX:
                         break
                     last = accepted + self.CONTINUATION_STEP
-                    self.residual_form, self.jacobian_form = p.continuation_forms()
+                    self.forms = p.continuation_forms()
                 else:
                     step /= 2
                     if step < self.CONTINUATION_MIN_STEP:
@@ -481,7 +503,10 @@ class StepSolver:
         # the edge of the contact (a free surface's corner) whose stick branch is right.
         if not self.starts_from_rest_on_unloaded_walls():
             return
-        if self._predictor is None:
+        # The multigrid solves with the step's own Krylov method (an LU is what it is
+        # there to avoid); otherwise an LU of its own.
+        multigrid = self.spec.linear == "amg"
+        if self._predictor is None and not multigrid:
             self._predictor = PETSc.KSP().create(self.problem.comm)
             self._predictor.setOptionsPrefix(self.options.prefix + "predictor_")
             self._predictor.setType("preonly")
@@ -492,12 +517,13 @@ class StepSolver:
             self._residual(self.snes, self.x, residual)
             self._have_jacobian = False  # assemble at this iterate, in every mode
             self._norms = []
-            self._jacobian(self.snes, self.x, self.A, self.A)
-            self._predictor.setOperators(self.A)
-            self._predictor.solve(residual, correction)
+            self._jacobian(self.snes, self.x, self.A, self.P)
+            predictor = self.snes.getKSP() if multigrid else self._predictor
+            predictor.setOperators(self.A, self.P)
+            predictor.solve(residual, correction)
             predicted = self.x.copy()
             predicted.axpy(-1.0, correction)
-            if self._predictor.getConvergedReason() >= 0 and np.isfinite(predicted.norm()):
+            if predictor.getConvergedReason() >= 0 and np.isfinite(predicted.norm()):
                 self._set_iterate(predicted)
                 for wall in walls:
                     wall.choose_tie_branches(predicted=True)
@@ -537,6 +563,8 @@ class StepSolver:
             self._predictor.destroy()
         if self.operator is not self.A:
             self.operator.destroy()
+        if self.P is not self.A:
+            self.P.destroy()
         for obj in (self.snes, self.A, self.b, self.x):
             obj.destroy()
         if self._near_nullspace is not None:

@@ -39,7 +39,7 @@ def summary_of(problem, record, comm, start: float, end: dict,
         "mean_iterations_per_step": record.iterations / max(1, record.steps),
         "jacobian_assemblies": record.jacobian_assemblies,
         "factorisations": record.factorisations, "retries": record.retries,
-        "jacobian_mode": scene.solver.jacobian, "linear_solver": scene.solver.linear,
+        "jacobian_mode": scene.solver.jacobian, "linear_solver": problem.solver.linear,
         "linear_iterations": sum(h["linear_iterations"] for h in record.history),
         "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
         # The step's momentum balance: what the boundaries carry is the weight plus the

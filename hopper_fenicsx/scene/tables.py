@@ -2,6 +2,7 @@
 initial, time, solver and output, each a frozen dataclass that checks its own keys."""
 from __future__ import annotations
 
+import dataclasses
 import math
 import re
 import typing
@@ -372,7 +373,13 @@ class TimeSpec:
 JACOBIAN_MODES = ("frozen", "newton", "refresh")
 LINE_SEARCHES = ("auto", "basic", "bt", "l2", "cp")
 TANGENTS = ("consistent", "elastic")  # the Jacobian's stress block
-LINEAR_SOLVERS = ("direct", "krylov", "amg")
+LINEAR_SOLVERS = ("auto", "direct", "krylov", "amg")
+# solver.linear = "auto" takes the multigrid for a 3-D mesh of more velocity dofs than this,
+# the LU otherwise: where the 3-D discharge's cost a step by LU (0.3 factorisations and 1.2
+# solves a step, its factors kept) meets GAMG's (benchmarks/scaling_3d.py: both near 5 s
+# at 1.1e5 dofs, LU's growing as dofs^1.67, GAMG's as dofs^1.17) and LU's memory reaches
+# 2.6 GB a rank. A section stays on LU, faster at every size measured (docs/performance.md).
+AUTO_MULTIGRID_DOFS = 100_000
 
 
 @dataclass(frozen=True)
@@ -384,9 +391,10 @@ class SolverSpec:
         "jacobian": ('"refresh" | "newton" | "frozen"', "when the Jacobian is assembled: "
                      "kept while iterations contract (refresh), every iteration (newton), "
                      "once a step (frozen, the paper's quasi-Newton)"),
-        "linear": ('"direct" | "krylov" | "amg"', "how an iteration solves: LU, GMRES on the "
-                   "exact action preconditioned by the LU, or GMRES with algebraic "
-                   "multigrid"),
+        "linear": ('"auto" | "direct" | "krylov" | "amg"', "how an iteration solves: LU, "
+                   "GMRES on the exact action preconditioned by the LU, or GMRES with "
+                   "algebraic multigrid; auto: the multigrid for a 3-D mesh of more than "
+                   f"{AUTO_MULTIGRID_DOFS:.0e} velocity dofs, LU otherwise"),
         "tangent": ('"consistent" | "elastic"', "the stress block of the Jacobian"),
         "line_search": ('"auto" | "basic" | "bt" | "l2" | "cp"', "PETSc SNES line search; "
                         "auto: bt, and cp on dynamic steps with the dynamic step viscosity"),
@@ -424,7 +432,9 @@ class SolverSpec:
     # "amg": no LU at all: GMRES on the assembled matrix, preconditioned by PETSc's algebraic
     # multigrid (GAMG, the rigid-body modes as its near-nullspace), for meshes where the
     # factorisation's time and memory grow too fast (benchmarks/scaling.py).
-    linear: str = "direct"
+    # "auto" (the default): "amg" for a 3-D mesh of more than AUTO_MULTIGRID_DOFS velocity
+    # dofs, "direct" otherwise (SolverSpec.resolved).
+    linear: str = "auto"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     # PETSc SNES line search: basic (none), bt, l2, cp, or "auto": bt, except cp on the
     # dynamic steps that carry the dynamic step viscosity (docs/performance.md says
@@ -474,6 +484,14 @@ class SolverSpec:
     # 0: never.
     dynamic_step_viscosity: float = 1e-2
     petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
+
+    def resolved(self, dim: int, dofs: int) -> SolverSpec:
+        """This spec with `linear = "auto"` made the solver a mesh of dimension `dim` with
+        `dofs` velocity dofs gets (AUTO_MULTIGRID_DOFS)."""
+        if self.linear != "auto":
+            return self
+        multigrid = dim == 3 and dofs > AUTO_MULTIGRID_DOFS
+        return dataclasses.replace(self, linear="amg" if multigrid else "direct")
 
     def __post_init__(self):
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
