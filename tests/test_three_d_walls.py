@@ -152,24 +152,18 @@ def test_box_held_by_friction_stays_at_rest(shared_dir, comm):
     assert max(abs(r["v_t"]) for r in wall) < 1e-12
 
 
-@pytest.mark.parametrize("preconditioner", ["gamg", "ml"])
-def test_multigrid_slides_the_box_as_the_lu_does(shared_dir, comm, preconditioner):
-    """GMRES with algebraic multigrid (the six modes as near-nullspace) along the sliding
-    box's Newton path, whose slip branch (mu_w k s n^T) makes diagonal entries of the
-    Jacobian negative. GAMG (both Debians) with its finest level smoothed by SOR works on the
-    Jacobian; ML (Debian 12 only) on the Jacobian with the friction limit frozen. Every step
-    converges at the LU's step length in the LU's iterations, in at most 120 GMRES
-    iterations each (measured: GAMG 45 on average, 68 at most; ML 23), to the LU's
-    velocities. Before: GAMG's Chebyshev/Jacobi levels, and ML on the Jacobian, brought no
-    solve below 1e-6 in 200 iterations, and the run failed in its first steps."""
-    from petsc4py import PETSc
-    if preconditioner == "ml" and not PETSc.Sys.hasExternalPackage("ml"):
-        pytest.skip("this PETSc has no ML")
-    direct, wall, _, history = run(shared_dir, comm, 0.4, SLIDING, f"slide_lu_{preconditioner}",
+def test_multigrid_slides_the_box_as_the_lu_does(shared_dir, comm):
+    """GMRES with GAMG (both Debians have it; the six modes as near-nullspace, the finest
+    level smoothed by SOR) along the sliding box's Newton path: a matrix whose friction
+    limit is frozen preconditions the Jacobian, whose slip branch's mu_w k s n^T makes
+    diagonal entries negative. Every step converges at the LU's step length in the LU's
+    iterations, in at most 120 GMRES iterations each (measured 51 on average, 60 at most;
+    before the frozen limit, no solve came below 1e-6 in 200 and the first step failed), to
+    the LU's velocities."""
+    direct, wall, _, history = run(shared_dir, comm, 0.4, SLIDING, "slide_lu",
                                    'linear = "direct"')
-    amg, amg_wall, _, amg_history = run(shared_dir, comm, 0.4, SLIDING,
-                                        f"slide_{preconditioner}",
-                                        f'linear = "amg"\npetsc = "-pc_type {preconditioner}"')
+    amg, amg_wall, _, amg_history = run(shared_dir, comm, 0.4, SLIDING, "slide_amg",
+                                        'linear = "amg"\npetsc = "-pc_type gamg"')
     assert amg.summary["linear_solver"] == "amg"
     assert amg.summary["retries"] == 0
     assert [h["dt"] for h in amg_history] == [h["dt"] for h in history]

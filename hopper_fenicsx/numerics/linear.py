@@ -58,7 +58,7 @@ def smooth_finest_level_by_sor(ksp) -> None:
     At a wall node the penalty ties the node's components along the wall's normal, which
     need not lie along an axis: point Jacobi smooths nothing there in the wall's plane
     (GAMG with Chebyshev/Jacobi on the 3-D silo: no convergence in 300 GMRES iterations;
-    with this, 21), while Gauss-Seidel sweeps through the node. The coarse levels cannot
+    with this, 31), while Gauss-Seidel sweeps through the node. The coarse levels cannot
     take SOR: the six modes leave singular aggregates there, zero pivots to it."""
     pc = ksp.getPC()
     if pc.getType() != "gamg":

@@ -116,11 +116,6 @@ class StepSolver:
         # GAMG's finest level smoothed by SOR (linear.smooth_finest_level_by_sor), unless
         # solver.petsc chooses the levels' smoothers itself.
         self._sor_on_finest_level = spec.linear == "amg" and "mg_levels" not in spec.petsc
-        # ML is built from the problem's preconditioner form (the friction limit frozen):
-        # on the Jacobian itself it stalls the sliding box. GAMG, its finest level smoothed
-        # by SOR, does better on the Jacobian (the 3-D silo: 21 GMRES iterations against
-        # 31) and is spared a second matrix, as large as the Jacobian (docs/three-d.md).
-        self._own_preconditioner_matrix = values.get("pc_type") == "ml"
         self.divergence_factor = float(values["snes_divergence_tolerance"])
         self._make_operators()
         self._make_snes()
@@ -152,7 +147,7 @@ class StepSolver:
         # The matrix the preconditioner is built from: A, or for the multigrid the Jacobian
         # of the problem's preconditioner terms (Problem.forms.preconditioner).
         self.P = self.A
-        if problem.forms.preconditioner is not None and self._own_preconditioner_matrix:
+        if problem.forms.preconditioner is not None:
             self.P = dolfinx.fem.petsc.create_matrix(problem.forms.preconditioner)
             self.P.setOptionsPrefix(prefix + "preconditioner_")
         self._near_nullspace = None
