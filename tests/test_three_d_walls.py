@@ -152,18 +152,26 @@ def test_box_held_by_friction_stays_at_rest(shared_dir, comm):
     assert max(abs(r["v_t"]) for r in wall) < 1e-12
 
 
-def test_multigrid_slides_the_box_as_the_lu_does(shared_dir, comm):
-    """GMRES with GAMG (both Debians have it; the six modes as near-nullspace, the finest
-    level smoothed by SOR) along the sliding box's Newton path: a matrix whose friction
-    limit is frozen preconditions the Jacobian, whose slip branch's mu_w k s n^T makes
-    diagonal entries negative. Every step converges at the LU's step length in the LU's
-    iterations, in at most 120 GMRES iterations each (measured 51 on average, 60 at most;
-    before the frozen limit, no solve came below 1e-6 in 200 and the first step failed), to
-    the LU's velocities."""
-    direct, wall, _, history = run(shared_dir, comm, 0.4, SLIDING, "slide_lu",
+@pytest.mark.parametrize("preconditioner", ["gamg", "ml"])
+def test_multigrid_slides_the_box_as_the_lu_does(shared_dir, comm, preconditioner):
+    """GMRES with algebraic multigrid (the six modes as near-nullspace) along the sliding
+    box's Newton path, built from the Jacobian with the friction limit frozen (its slip
+    branch, mu_w k s n^T, makes diagonal entries of the Jacobian itself negative): GAMG (both
+    Debians) with its finest level smoothed by SOR, and ML where PETSc has it (Debian 12).
+    Every step converges at the LU's step length in the LU's iterations, in at most 120
+    GMRES iterations each (measured: GAMG 51 on average and 56 at most on one rank, 54 and
+    60 on two; ML 23 and 26), to the LU's velocities. Before: GAMG's Chebyshev/Jacobi
+    levels, and ML on the Jacobian itself, brought no solve below 1e-6 in 200 iterations,
+    and the run failed in its first steps; GAMG on the Jacobian itself took up to 200 on
+    two ranks."""
+    from petsc4py import PETSc
+    if preconditioner == "ml" and not PETSc.Sys.hasExternalPackage("ml"):
+        pytest.skip("this PETSc has no ML")
+    direct, wall, _, history = run(shared_dir, comm, 0.4, SLIDING, f"slide_lu_{preconditioner}",
                                    'linear = "direct"')
-    amg, amg_wall, _, amg_history = run(shared_dir, comm, 0.4, SLIDING, "slide_amg",
-                                        'linear = "amg"\npetsc = "-pc_type gamg"')
+    amg, amg_wall, _, amg_history = run(shared_dir, comm, 0.4, SLIDING,
+                                        f"slide_{preconditioner}",
+                                        f'linear = "amg"\npetsc = "-pc_type {preconditioner}"')
     assert amg.summary["linear_solver"] == "amg"
     assert amg.summary["retries"] == 0
     assert [h["dt"] for h in amg_history] == [h["dt"] for h in history]
