@@ -363,8 +363,8 @@ class FrictionWall(SlipWall):
         """The terms with the friction limit frozen at the iterate. On the slip branch the
         returned traction's derivative in the normal velocity, mu_w k dt s n^T at a node (s
         the slip direction), is as large as the penalty's own and unsymmetric: where s and
-        n lean against each other it makes diagonal entries negative, on which GAMG's
-        Jacobi and SOR smoothers diverge. Without it the matrix is the stick or slip
+        n lean against each other it makes diagonal entries negative: ML built on such a
+        matrix stalls, GAMG on two ranks slows (docs/three-d.md). Without it the matrix is the stick or slip
         return's in the wall's plane and the penalty's across it; GMRES applies the exact
         Jacobian, to which the missing part is a rank-one term a node."""
         return self.terms(frozen_limit=True)
