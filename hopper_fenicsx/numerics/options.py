@@ -52,10 +52,14 @@ def describe(problem, spec) -> list[str]:
     """The solver pieces a run of `problem` with `spec` (the scene's SolverSpec) uses, a
     line each (run.py --explain)."""
     scene = problem.scene
-    modes = {"newton": "Newton: the exact Jacobian, assembled and LU-factored (MUMPS) every "
-             "iteration", "frozen": "quasi-Newton: the Jacobian assembled and factored once "
-             "a step, at its first iterate (the paper's eq. 28)",
-             "refresh": "modified Newton: the Jacobian and its LU kept across iterations and "
+    multigrid = spec.linear == "amg"
+    made = ("assembled and its multigrid built" if multigrid
+            else "assembled and LU-factored (MUMPS)")
+    kept = "its multigrid" if multigrid else "its LU"
+    modes = {"newton": f"Newton: the exact Jacobian, {made} every iteration",
+             "frozen": f"quasi-Newton: the Jacobian {made} once a step, at its first iterate "
+             "(the paper's eq. 28)",
+             "refresh": f"modified Newton: the Jacobian and {kept} kept across iterations and "
              f"steps while each iteration takes the residual below {spec.refresh_ratio:g} of "
              "the one before, reassembled otherwise; an attempt failed on a kept one is "
              "redone by Newton"}
