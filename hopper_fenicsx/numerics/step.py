@@ -287,13 +287,13 @@ class StepSolver:
             matrix.zeroEntries()
             dolfinx.fem.petsc.assemble_matrix(matrix, form, self.problem.bcs)
             matrix.assemble()
-        if self._sor_on_finest_level:
-            ksp = self.snes.getKSP()
-            ksp.setOperators(A, self.P)
-            smooth_finest_level_by_sor(ksp)
         self._assembled_dt = float(self.problem.ctx.dt.value)
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start
+        if self._sor_on_finest_level:  # the multigrid's setup: solve time, not assembly
+            ksp = self.snes.getKSP()
+            ksp.setOperators(A, self.P)
+            smooth_finest_level_by_sor(ksp)
 
     # --- one step ------------------------------------------------------------------------
     def solve(self, restart: bool = True) -> StepResult:
