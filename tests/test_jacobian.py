@@ -19,20 +19,32 @@ import pytest
 from mpi4py import MPI
 
 from hopper_fenicsx import load_scene, run_scene
-from hopper_fenicsx.platform import compat
 from hopper_fenicsx.numerics.step import StepSolver
+from hopper_fenicsx.platform import compat
 
 pytestmark = pytest.mark.parallel
 
 COARSE = ["geometry.mesh_size=0.1", "output.xdmf=false", "output.figures=false"]
 
 
-@pytest.fixture(scope="module", params=["discharge", "fill"])
+# By case: the scene and its settings. The B-bar cases (solver.volumetric = "cell_mean":
+# each cell's mean volumetric strain, whose Jacobian adds the cell-mean products of
+# model.volumetric to the matrix and the action): the plane discharge, and the round 3-D
+# silo, coarse, a few steps after its gate opened.
+CASES = {"discharge": ("discharge", ["time.t_end=0.01", "output.times=[]"]),
+         "fill": ("fill", ["time.t_end=0.3", "output.times=[]"]),
+         "discharge_cell_mean": ("discharge", ["time.t_end=0.01", "output.times=[]",
+                                               "solver.volumetric=cell_mean"]),
+         "discharge_3d_cell_mean": ("discharge_3d", [
+             "geometry.mesh_size=0.3", "time.t_end=0.006", "output.times=[]",
+             "solver.volumetric=cell_mean"])}
+
+
+@pytest.fixture(scope="module", params=list(CASES))
 def committed(request, shared_dir, comm):
     """A problem set up for the step after the scene's last one, from its committed state."""
-    extra = ["time.t_end=0.01", "output.times=[]"] if request.param == "discharge" else \
-        ["time.t_end=0.3", "output.times=[]"]
-    scene = load_scene(request.param, COARSE + extra)
+    name, extra = CASES[request.param]
+    scene = load_scene(name, COARSE + extra)
     problem = run_scene(scene, shared_dir / request.param, comm, quiet=True).problem
     dt = scene.time.dt
     problem.set_time(float(problem.ctx.time.value) + dt, dt)
@@ -57,8 +69,13 @@ def step_solver(request, committed):
 def smooth_field(problem, scale: float):
     """A deterministic velocity field (the same on any partition), zero on Dirichlet dofs."""
     w = dolfinx.fem.Function(problem.ctx.V)
-    w.interpolate(lambda X: np.vstack([scale * np.sin(3 * X[0] + 1) * np.cos(2 * X[1]),
-                                       scale * np.cos(2 * X[0]) * np.sin(X[1] + 0.5)]))
+    if problem.mesh.geometry.dim == 2:
+        w.interpolate(lambda X: np.vstack([scale * np.sin(3 * X[0] + 1) * np.cos(2 * X[1]),
+                                           scale * np.cos(2 * X[0]) * np.sin(X[1] + 0.5)]))
+    else:
+        w.interpolate(lambda X: np.vstack([scale * np.sin(3 * X[0] + 1) * np.cos(2 * X[2]),
+                                           scale * np.cos(2 * X[1]) * np.sin(X[2] + 0.5),
+                                           scale * np.sin(2 * X[2] - X[0]) * np.cos(X[1])]))
     vec = compat.petsc_vec(w).copy()
     compat.set_bc(vec, problem.bcs)
     return vec
@@ -207,6 +224,8 @@ def test_action_equals_the_assembled_matrix(step_solver):
     matrix = dolfinx.fem.petsc.assemble_matrix(dolfinx.fem.form(problem.exact_jacobian),
                                                problem.bcs)
     matrix.assemble()
+    if problem.volumetric is not None:
+        problem.volumetric.add_to(matrix)
     matrix.mult(w, assembled)
     matrix.destroy()
     scale = assembled.norm()

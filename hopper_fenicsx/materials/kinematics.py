@@ -7,7 +7,6 @@ from __future__ import annotations
 
 import numpy as np
 
-
 _LAYOUT = {4: "[xx, yy, zz, xy]", 6: "[xx, yy, zz, xy, yz, xz]"}
 
 # (row, column) of the six state components in the 3x3 tensor.
@@ -91,3 +90,21 @@ def jaumann_update_3d(stress, grad_v, dt) -> np.ndarray:
     ws = np.matmul(w, tensors_3d(s))
     # w s - s w = w s + (w s)^T, w being skew and s symmetric.
     return s + states_3d(ws + ws.transpose(0, 2, 1))
+
+
+def cell_mean_trace(states, cells, weights) -> np.ndarray:
+    """States whose trace (xx + yy + zz) is replaced by its cell's mean, the deviator kept.
+
+    states (N, 4 or 6), the points of a quadrature space; cells (M, q): the point indices of
+    each cell (ghost cells too); weights (q,): the rule's weights, summing to 1 (affine
+    cells: the mean over a cell is the weighted sum of its points). The B-bar strain rate
+    (docs/three-d.md, "The volumetric strain"): a cell keeps one volumetric constraint, not
+    one a point, so a P2 tetrahedron does not lock in isochoric plastic flow.
+    """
+    out = np.array(states, dtype=float)
+    trace = out[:, 0] + out[:, 1] + out[:, 2]
+    by_cell = trace[cells]
+    shift = np.empty_like(trace)
+    shift[cells] = (by_cell @ weights)[:, None] - by_cell
+    out[:, :3] += shift[:, None] / 3.0
+    return out

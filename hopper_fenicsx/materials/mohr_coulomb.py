@@ -20,6 +20,7 @@ from hopper_fenicsx.materials.elastic import (
     lame_parameters,
 )
 from hopper_fenicsx.materials.history import StressHistory
+from hopper_fenicsx.materials.kinematics import cell_mean_trace
 
 
 class _PointMaths(NamedTuple):
@@ -37,6 +38,14 @@ POINT_MATHS = {
     6: _PointMaths(return_map_3d.return_map_3d, return_map_3d.consistent_tangent_3d,
                    return_map_3d.yield_function_3d),
 }
+
+
+def deviator(state):
+    """A UFL state vector less a third of its trace on each normal component."""
+    import ufl
+    mean = (state[0] + state[1] + state[2]) / 3.0
+    return ufl.as_vector([state[i] - mean if i < 3 else state[i]
+                          for i in range(state.ufl_shape[0])])
 
 
 class MohrCoulombMaterial(StressHistory):
@@ -83,9 +92,17 @@ class MohrCoulombMaterial(StressHistory):
         self.yielded = ctx.function(scalar, "yielded")
         self._strain = ctx.point_expression(ctx.dt * ctx.strain_vector(ctx.v))
         self._result = None
+        # B-bar (ctx.volumetric == "cell_mean"): the return map sees each cell's mean
+        # volumetric strain, and the residual assembles the stress with each cell's mean
+        # trace (`assembled`); the history keeps the points' own stresses.
+        self.cell_mean = getattr(ctx, "volumetric", "full") == "cell_mean"
+        self.assembled = self.trial
+        if self.cell_mean:
+            self._cells, self._weights = ctx.point_cells, ctx.point_weights
+            self.assembled = ctx.function(ctx.Q)
 
     def stress(self, ctx):
-        return self.trial
+        return self.assembled
 
     def stress_jacobian(self, ctx, trial, preconditioner: bool = False):
         """The stress block: the tangent at the iterate times the trial strain increment.
@@ -97,7 +114,13 @@ class MohrCoulombMaterial(StressHistory):
         n = self.components
         C = ufl.as_matrix([[self.tangent[n * i + j] for j in range(n)] for i in range(n)])
         increment = ctx.dt * ctx.strain_vector(trial)
+        if self.cell_mean:
+            # The points' deviatoric part of the B-bar block; the cells' mean volumetric
+            # part is a matrix product (model.volumetric.CellMeanVolumetric).
+            increment = deviator(increment)
         d_stress = C * increment
+        if self.cell_mean:
+            d_stress = deviator(d_stress)
         if preconditioner and self.floor > 0:
             d_stress = d_stress + self.floor * self.apex * hooke_increment(
                 increment, self.lmbda, self.shear_modulus)
@@ -105,12 +128,17 @@ class MohrCoulombMaterial(StressHistory):
 
     def _trial_stress(self):
         strain = self.ctx.point_values(self._strain)
+        if self.cell_mean:
+            strain = cell_mean_trace(strain, self._cells, self._weights)
         return self.values(self.start) + strain @ self.D.T
 
     def update(self):
         """The return map on the current iterate: the stress the residual assembles."""
         self._result = self.maths.return_map(self._trial_stress(), self.point_material)
         self.values(self.trial)[:] = self._result.stress
+        if self.cell_mean:
+            self.values(self.assembled)[:] = cell_mean_trace(
+                self._result.stress, self._cells, self._weights)
 
     def update_tangent(self):
         trial = self._trial_stress()

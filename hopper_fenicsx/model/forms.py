@@ -170,6 +170,9 @@ class FormContext:
     # (Problem.before_jacobian): the friction limit of that matrix's form is read at it, so
     # that it has no derivative (walls.FrictionWall.preconditioner_terms). None: no such form.
     v_frozen: object = None
+    # How the stress sees the volumetric strain (solver.volumetric, resolved): "full" at
+    # every point, or "cell_mean", each cell's mean (B-bar, model.volumetric).
+    volumetric: str = "full"
 
     def __post_init__(self):
         self.v_base = self.v_n if self.v_base is None else self.v_base
@@ -250,6 +253,17 @@ class FormContext:
     def points(self):
         """The reference points of the stress history's quadrature rule."""
         return compat.quadrature_points(self.mesh, self.quadrature_degree)
+
+    @property
+    def point_cells(self):
+        """(cells incl. ghosts, points a cell): each cell's history point indices."""
+        return compat.cell_dofs(self.Q)
+
+    @property
+    def point_weights(self):
+        """The history rule's weights scaled to sum to 1 (an affine cell's mean)."""
+        weights = compat.quadrature_weights(self.mesh, self.quadrature_degree)
+        return weights / weights.sum()
 
     def point_space(self, size: int):
         """A quadrature space of `size` values per history point."""

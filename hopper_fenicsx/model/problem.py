@@ -102,7 +102,8 @@ class Problem:
             axisymmetric=scene.geometry.axisymmetric,
             v_base=self._velocity_levels.base, stress_base=self._stress_levels.base,
             friction_smoothing=self.friction_smoothing,
-            v_frozen=dolfinx.fem.Function(V) if self.solver.linear == "amg" else None)
+            v_frozen=dolfinx.fem.Function(V) if self.solver.linear == "amg" else None,
+            volumetric=self.solver.volumetric)
 
         # An Eulerian (dynamic) scene carries its stress history with the flow.
         self.convection = None
@@ -118,6 +119,13 @@ class Problem:
         self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty, self.plan)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
+        # B-bar's cell-mean block of the Jacobian (a material with a return map only: the
+        # elastic material's stress is UFL in v and sees each point's own strain).
+        self.volumetric = None
+        if getattr(self.material, "cell_mean", False):
+            from hopper_fenicsx.model.volumetric import CellMeanVolumetric
+            self.volumetric = CellMeanVolumetric(self.ctx, self.material.tangent,
+                                                 self.material.components, self.bcs)
         self.levels = [self._velocity_levels, self._stress_levels,
                        *(level for b in self.boundaries for level in b.levels())]
 
@@ -230,6 +238,8 @@ class Problem:
         if self.ctx.v_frozen is not None:
             self.ctx.v_frozen.x.array[:] = self.v.x.array
         self.material.update_tangent()
+        if self.volumetric is not None:
+            self.volumetric.update()
         self.return_map_seconds += time.perf_counter() - start
 
     def convection_cfl_per_second(self) -> float:

@@ -125,6 +125,7 @@ class JacobianAction:
     def __init__(self, problem):
         self.direction = dolfinx.fem.Function(problem.ctx.V)
         self.form = problem.jacobian_action_form(self.direction)
+        self.volumetric = problem.volumetric  # B-bar's cell-mean block, or None
         owned = [bc.dof_indices() for bc in problem.bcs]
         self.fixed = np.unique(np.concatenate(
             [dofs[:first_ghost] for dofs, first_ghost in owned] or [np.zeros(0, np.int32)]))
@@ -138,5 +139,7 @@ class JacobianAction:
             local.set(0.0)
         dolfinx.fem.petsc.assemble_vector(y, self.form)
         y.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if self.volumetric is not None:
+            self.volumetric.mult_add(x, y)
         y.array_w[self.fixed] = x.array_r[self.fixed]
 

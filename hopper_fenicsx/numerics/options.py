@@ -89,6 +89,9 @@ def describe(problem, spec) -> list[str]:
                  f"weight, at most {spec.max_iterations} iterations{stall}")
     lines.append(f"tangent: {spec.tangent}" if problem.material.needs_return_map
                  else "tangent: the elastic stiffness (no return map)")
+    if problem.volumetric is not None:
+        lines.append("volumetric strain: each cell's mean (B-bar, solver.volumetric = "
+                     "cell_mean; its Jacobian adds the cells' mean products)")
     if any(hasattr(b, "tie_counts") for b in problem.boundaries):
         lines.append("a step from rest onto unloaded friction walls: an elastic predictor "
                      "picks the friction branches, then continuation")

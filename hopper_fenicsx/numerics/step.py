@@ -192,6 +192,8 @@ class StepSolver:
         dolfinx.fem.petsc.assemble_vector(b, self.forms.residual)
         compat.apply_lifting(b, [self.forms.jacobian], [p.bcs], [x], -1.0)
         b.ghostUpdate(addv=PETSc.InsertMode.ADD, mode=PETSc.ScatterMode.REVERSE)
+        if p.volumetric is not None and p.bcs and p.volumetric.full is not None:
+            p.volumetric.lift(b, x, p.bcs, -1.0)  # B-bar's cell-mean share of the lifting
         compat.set_bc(b, p.bcs, x, -1.0)
         self.assembly_seconds += timer.perf_counter() - start
 
@@ -287,6 +289,8 @@ class StepSolver:
             matrix.zeroEntries()
             dolfinx.fem.petsc.assemble_matrix(matrix, form, self.problem.bcs)
             matrix.assemble()
+            if self.problem.volumetric is not None:  # B-bar's cell-mean block
+                self.problem.volumetric.add_to(matrix)
         self._assembled_dt = float(self.problem.ctx.dt.value)
         self.jacobian_assemblies += 1
         self.assembly_seconds += timer.perf_counter() - start

@@ -33,7 +33,8 @@ PARTS = ("segment_normal_away", "profile_away", "transition")
 # Keys the scene language gained after the stored studies ran, left out of the fingerprint
 # at the value that is the scene those studies ran (section, key) -> value.
 NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {},
-           ("geometry", "outlet_offset"): 0.0}
+           ("geometry", "outlet_offset"): 0.0,
+           ("solver", "volumetric"): "full"}
 # The time integrator of each temporal family (the time scheme is a study knob).
 SCHEMES = {"dt": None, "bdf2": "bdf2"}
 

@@ -81,11 +81,13 @@ def preceding_scene(scene: Scene) -> Scene | None:
     # The initial state belongs to this scene's bin and material: the preceding scene runs
     # on this scene's mesh, with its material (but its own rate law: a quasi-static fill's
     # velocity is a loading rate, not a flow), and keeps its own loading, walls and solver.
-    # The state is laid out on this scene's spaces: the velocity degree carries over too.
+    # The state is laid out on this scene's spaces and in equilibrium in its discrete form:
+    # the velocity degree and the volumetric form (B-bar or not) carry over too.
     own = first.material
     material = dataclasses.replace(scene.material, viscosity=own.viscosity, viscous=own.viscous,
                                    viscous_parameters=own.viscous_parameters)
-    solver = dataclasses.replace(first.solver, degree=scene.solver.degree)
+    solver = dataclasses.replace(first.solver, degree=scene.solver.degree,
+                                 volumetric=scene.solver.volumetric)
     return first.replace(geometry=scene.geometry, mesh=scene.mesh, material=material,
                          solver=solver, base_dir=scene.base_dir)
 

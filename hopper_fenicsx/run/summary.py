@@ -40,6 +40,7 @@ def summary_of(problem, record, comm, start: float, end: dict,
         "jacobian_assemblies": record.jacobian_assemblies,
         "factorisations": record.factorisations, "retries": record.retries,
         "jacobian_mode": scene.solver.jacobian, "linear_solver": problem.solver.linear,
+        "volumetric": "full" if problem.volumetric is None else "cell_mean",
         "linear_iterations": sum(h["linear_iterations"] for h in record.history),
         "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
         # The step's momentum balance: what the boundaries carry is the weight plus the

@@ -108,6 +108,11 @@ class Scene:
         if self.geometry.axisymmetric and self.mesh.polygon:
             _require(min(x for x, _ in self.mesh.polygon) >= 0.0, "mesh.polygon",
                      "an axisymmetric section lies at x = r >= 0 (x is the radius)")
+        # B-bar's cell mean is written for plane and 3-D cells (model.volumetric): a
+        # section's hoop strain and r-weighted mean are not in it.
+        _require(not (self.geometry.axisymmetric and self.solver.volumetric == "cell_mean"),
+                 "solver.volumetric", "cell_mean is for plane and 3-D meshes; an "
+                 "axisymmetric section takes \"full\"")
         # A time after the end would never be written: refused, not dropped in silence.
         late = [t for t in self.output.times if t > self.time.t_end * (1 + 1e-12)]
         _require(not late, "output.times", f"{', '.join(f'{t:g}' for t in late)} s "

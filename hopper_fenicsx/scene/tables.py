@@ -374,6 +374,7 @@ JACOBIAN_MODES = ("frozen", "newton", "refresh")
 LINE_SEARCHES = ("auto", "basic", "bt", "l2", "cp")
 TANGENTS = ("consistent", "elastic")  # the Jacobian's stress block
 LINEAR_SOLVERS = ("auto", "direct", "krylov", "amg")
+VOLUMETRIC_FORMS = ("full", "cell_mean")  # SolverSpec.volumetric
 # solver.linear = "auto" takes the multigrid for a 3-D mesh of more velocity dofs than this,
 # the LU otherwise: where the 3-D discharge's cost a step by LU (0.3 factorisations and 1.2
 # solves a step, its factors kept) meets GAMG's (benchmarks/scaling_3d.py: both near 5 s
@@ -395,6 +396,9 @@ class SolverSpec:
                    "GMRES on the exact action preconditioned by the LU, or GMRES with "
                    "algebraic multigrid; auto: the multigrid for a 3-D mesh of more than "
                    f"{AUTO_MULTIGRID_DOFS:.0e} velocity dofs, LU otherwise"),
+        "volumetric": ('"full" | "cell_mean"', "the volumetric strain a Mohr-Coulomb "
+                       "point's stress sees: its own, or its cell's mean (B-bar; plane and "
+                       "3-D meshes)"),
         "tangent": ('"consistent" | "elastic"', "the stress block of the Jacobian"),
         "line_search": ('"auto" | "basic" | "bt" | "l2" | "cp"', "PETSc SNES line search; "
                         "auto: bt, and cp on dynamic steps with the dynamic step viscosity"),
@@ -435,6 +439,15 @@ class SolverSpec:
     # "auto" (the default): "amg" for a 3-D mesh of more than AUTO_MULTIGRID_DOFS velocity
     # dofs, "direct" otherwise (SolverSpec.resolved).
     linear: str = "auto"
+    # The volumetric strain a Mohr-Coulomb point's stress sees. "full" (the default): its
+    # own. "cell_mean" (B-bar): its cell's mean, one volumetric constraint a cell
+    # (model.volumetric). A P2 tetrahedron has about as many velocity dofs as degree-2
+    # points, so in isochoric plastic flow (psi = 0) the full form locks at a silo's outlet:
+    # the 3-D discharge ran at 14% of the axisymmetric rate at mesh 0.2, 66% at 0.15;
+    # cell_mean 46% and 83% (docs/three-d.md, "The volumetric strain"). Not yet the 3-D
+    # default: its fill took 74% more iterations and its gate opening failed at dt = 0.002
+    # and 0.001 s on the default 3-D mesh, where the full form's takes 0 retries.
+    volumetric: str = "full"
     tangent: str = "consistent"  # stress block of the Jacobian: one of TANGENTS
     # PETSc SNES line search: basic (none), bt, l2, cp, or "auto": bt, except cp on the
     # dynamic steps that carry the dynamic step viscosity (docs/performance.md says
@@ -499,6 +512,8 @@ class SolverSpec:
                  f"'{self.jacobian}' is not one of {', '.join(JACOBIAN_MODES)}")
         _require(self.linear in LINEAR_SOLVERS, "solver.linear",
                  f"'{self.linear}' is not one of {', '.join(LINEAR_SOLVERS)}")
+        _require(self.volumetric in VOLUMETRIC_FORMS, "solver.volumetric",
+                 f"'{self.volumetric}' is not one of {', '.join(VOLUMETRIC_FORMS)}")
         _require(self.tangent in TANGENTS, "solver.tangent",
                  f"'{self.tangent}' is not one of {', '.join(TANGENTS)}")
         _require(self.line_search in LINE_SEARCHES, "solver.line_search",
