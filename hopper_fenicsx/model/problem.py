@@ -22,8 +22,7 @@ from mpi4py import MPI
 from petsc4py import PETSc
 
 from hopper_fenicsx.mesh import files
-from hopper_fenicsx.model import forms
-from hopper_fenicsx.model import pruning
+from hopper_fenicsx.model import forms, pruning
 from hopper_fenicsx.model.boundaries import make_boundary
 from hopper_fenicsx.model.measures import Measures
 from hopper_fenicsx.model.time_scheme import Levels, step_weights

@@ -22,11 +22,20 @@ import numpy as np
 from mpi4py import MPI
 from petsc4py import PETSc
 
+from hopper_fenicsx.numerics.linear import (
+    JacobianAction,
+    _FactorisationCounter,
+    direct_lu,
+    rigid_body_modes,
+    smooth_finest_level_by_sor,
+)
+from hopper_fenicsx.numerics.options import (
+    _options,
+    _PrefixedOptions,
+    line_search_for,
+    parse_petsc_options,
+)
 from hopper_fenicsx.platform import compat
-from hopper_fenicsx.numerics.linear import (JacobianAction, _FactorisationCounter, direct_lu,
-                                            rigid_body_modes, smooth_finest_level_by_sor)
-from hopper_fenicsx.numerics.options import (_options, _PrefixedOptions, line_search_for,
-                                             parse_petsc_options)
 
 _REASONS = {v: k for k, v in vars(PETSc.SNES.ConvergedReason).items() if isinstance(v, int)}
 

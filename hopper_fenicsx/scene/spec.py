@@ -124,7 +124,7 @@ class Scene:
                  "a quasi-static scene has no inertia, so an initial velocity has no effect; "
                  "it needs loading.quasi_static = false")
 
-    def replace(self, **changes) -> "Scene":
+    def replace(self, **changes) -> Scene:
         return dataclasses.replace(self, **changes)
 
     # --- roles ---------------------------------------------------------------------------
