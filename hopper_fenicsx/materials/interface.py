@@ -36,6 +36,9 @@ class FormContext(Protocol):
     points: object  # the reference quadrature points of the history
     w: object  # the test function
     dx: object  # the cell measure (r-weighted in an axisymmetric scene)
+    volumetric: str  # "full", or "cell_mean": B-bar (solver.volumetric, model.volumetric)
+    point_cells: object  # (cells, points a cell): each cell's history point indices
+    point_weights: object  # the history rule's weights, summing to 1
 
     def strain_vector(self, v): ...
     def stress_power(self, s, w): ...

@@ -95,7 +95,7 @@ class MohrCoulombMaterial(StressHistory):
         # B-bar (ctx.volumetric == "cell_mean"): the return map sees each cell's mean
         # volumetric strain, and the residual assembles the stress with each cell's mean
         # trace (`assembled`); the history keeps the points' own stresses.
-        self.cell_mean = getattr(ctx, "volumetric", "full") == "cell_mean"
+        self.cell_mean = ctx.volumetric == "cell_mean"
         self.assembled = self.trial
         if self.cell_mean:
             self._cells, self._weights = ctx.point_cells, ctx.point_weights
