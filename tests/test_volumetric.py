@@ -16,6 +16,8 @@ import pytest
 import ufl
 from mpi4py import MPI
 from petsc4py import PETSc
+from test_elastic_operator_3d import divergence
+from test_elastic_operator_3d import exact_velocity as compressible_velocity
 
 from hopper_fenicsx.materials.elastic import hooke_increment, lame_parameters
 from hopper_fenicsx.materials.mohr_coulomb import MohrCoulombMaterial
@@ -30,25 +32,12 @@ pytestmark = pytest.mark.parallel
 DT = 0.01
 
 
-def compressible_velocity(x):
-    """Smooth, every component varying in every coordinate, div v != 0."""
-    return ufl.as_vector([
-        ufl.sin(np.pi * x[0]) * ufl.cos(0.5 * np.pi * x[1]) * (1 + 0.5 * x[2]),
-        0.3 * x[0] * x[1] ** 2 + ufl.exp(0.5 * x[0]) * ufl.cos(0.5 * np.pi * x[2]),
-        ufl.cos(0.5 * np.pi * x[0]) * ufl.sin(np.pi * x[1]) * (1 + 0.3 * x[2] ** 2)])
-
-
 def isochoric_velocity(x):
     """curl of a smooth potential: div v = 0 exactly."""
     a = ufl.as_vector([ufl.sin(np.pi * x[1]) * ufl.sin(np.pi * x[2]),
                        0.5 * ufl.cos(np.pi * x[0]) * x[2] ** 2,
                        ufl.sin(0.5 * np.pi * (x[0] + x[1]))])
     return ufl.curl(a)
-
-
-def divergence(s):
-    tensor = [[s[0], s[3], s[5]], [s[3], s[1], s[4]], [s[5], s[4], s[2]]]
-    return ufl.as_vector([sum(tensor[i][j].dx(j) for j in range(3)) for i in range(3)])
 
 
 def l2_error(n: int, volumetric: str, nu: float, exact) -> float:
