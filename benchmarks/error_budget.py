@@ -44,11 +44,10 @@ ROOT = Path(__file__).resolve().parents[1]
 sys.path.insert(0, str(ROOT))
 
 from hopper_fenicsx import load_scene, run_scene  # noqa: E402
-from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL  # noqa: E402
 from hopper_fenicsx.outputs.io import read_csv  # noqa: E402
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL  # noqa: E402
 from hopper_fenicsx.silo.wall_measures import compare_profiles, on_grid, segment_forces  # noqa: E402
-from hopper_fenicsx.studies.work_precision import (StudySpec, discharged_mass,  # noqa: E402
-                                                   window_mean)
+from hopper_fenicsx.studies.work_precision import StudySpec, discharged_mass, window_mean  # noqa: E402
 
 SPEC = StudySpec()
 REFERENCE = ("default", 0.0175)
@@ -93,8 +92,9 @@ def variant(name: str):
         factor = {"penalty_x10": 10.0, "penalty_div10": 0.1}[name]
         original = problem.make_boundary
 
-        def make_boundary(bname, spec, ctx, penalty, plan):
-            return original(bname, spec, ctx, penalty * factor, plan)
+        def make_boundary(bname, spec, ctx, penalty, plan, stick_penalty=None):
+            stick = None if stick_penalty is None else stick_penalty * factor
+            return original(bname, spec, ctx, penalty * factor, plan, stick)
         with patched(problem, "make_boundary", make_boundary):
             yield
     elif name == "gauss_facet":

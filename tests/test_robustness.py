@@ -85,8 +85,14 @@ def test_fill_and_first_discharge_steps_on_finer_meshes(shared_dir, comm, mesh_s
     assert result.summary["mean_iterations_per_step"] <= 25
 
 
-def test_block_on_incline_below_friction_angle_stays_at_rest(shared_dir, comm):
-    scene, result = run(shared_dir, comm, SCENES / "inclined_rest.toml", [], "incline-rest")
+@pytest.mark.parametrize("stick", [None, 1.0])
+def test_block_on_incline_below_friction_angle_stays_at_rest(shared_dir, comm, stick):
+    """Held by its friction with the default stick stiffness and with one a hundred times
+    softer (solver.stick_penalty = 1): the stick's elastic slip, mu_w p_n h / (k E), is
+    bounded, and the block comes to rest in either."""
+    overrides = [] if stick is None else [f"solver.stick_penalty={stick}"]
+    scene, result = run(shared_dir, comm, SCENES / "inclined_rest.toml", overrides,
+                        f"incline-rest-{stick}")
     angle = math.radians(35.0)
     weight = result.summary["weight"]
     wall = reactions(result, scene.time.t_end)["wall"]

@@ -315,3 +315,22 @@ def test_auto_takes_the_multigrid_for_a_large_3d_mesh_only():
     assert spec.resolved(2, 100 * AUTO_MULTIGRID_DOFS).linear == "direct"
     for chosen in ("direct", "krylov", "amg"):
         assert SolverSpec(linear=chosen).resolved(3, 10 * AUTO_MULTIGRID_DOFS).linear == chosen
+
+
+def test_auto_stick_stiffness_by_volumetric_form_and_carried_into_the_fill():
+    """solver.stick_penalty = "auto": 100 E / h with the full volumetric form, 10 with
+    B-bar's cell mean, a chosen value kept; a discharge's fill (initial.from_scene) runs
+    with the discharge's wall stiffnesses, so that its end state is in equilibrium in the
+    discharge's wall terms (p_n is the normal penalty times the fill's gap)."""
+    from hopper_fenicsx import load_scene
+    from hopper_fenicsx.run.drive import preceding_scene
+    spec = SolverSpec()
+    assert spec.stick_penalty == "auto"
+    assert spec.resolved(3, 10).stick_penalty == spec.resolved(2, 10).stick_penalty == 100.0
+    assert SolverSpec(volumetric="cell_mean").resolved(3, 10).stick_penalty == 10.0
+    assert SolverSpec(stick_penalty=3.0, volumetric="cell_mean").resolved(
+        3, 10).stick_penalty == 3.0
+    scene = load_scene("discharge", ["solver.penalty=50", "solver.stick_penalty=7"])
+    fill = preceding_scene(scene)
+    assert (fill.solver.penalty, fill.solver.stick_penalty) == (50.0, 7.0)
+    assert preceding_scene(load_scene("discharge")).solver.stick_penalty == "auto"

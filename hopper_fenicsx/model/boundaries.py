@@ -90,9 +90,12 @@ class TractionBoundary(Boundary):
                 -ufl.dot(traction, self.ctx.w) * self.ctx.ds(self.name)}
 
 
-def make_boundary(name: str, spec, ctx: FormContext, penalty: float, plan) -> Boundary:
+def make_boundary(name: str, spec, ctx: FormContext, penalty: float, plan,
+                  stick_penalty: float | None = None) -> Boundary:
     """The boundary of `spec`, with what `plan` (pruning.plan) keeps of it: a friction wall
-    without friction is a slip wall, a traction-free boundary assembles nothing."""
+    without friction is a slip wall, a traction-free boundary assembles nothing. The walls'
+    normal stiffness is penalty * E / h, a friction wall's tangential stick stiffness
+    stick_penalty * E / h (penalty's when None)."""
     if isinstance(spec, scene_mod.Rigid):
         return RigidBoundary(name, spec, ctx)
     if isinstance(spec, scene_mod.Velocity):
@@ -100,7 +103,8 @@ def make_boundary(name: str, spec, ctx: FormContext, penalty: float, plan) -> Bo
     if isinstance(spec, scene_mod.Traction):
         return TractionBoundary(name, spec, ctx, keep=plan.keeps(f"traction:{name}"))
     if isinstance(spec, scene_mod.Friction) and plan.keeps(f"friction:{name}"):
-        return FrictionWall(name, spec, ctx, penalty)
+        return FrictionWall(name, spec, ctx, penalty,
+                            penalty if stick_penalty is None else stick_penalty)
     if isinstance(spec, scene_mod.Friction):
         return SlipWall(name, spec, ctx, penalty)
     if isinstance(spec, scene_mod.Symmetry) and ctx.axisymmetric:

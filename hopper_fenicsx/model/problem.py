@@ -115,7 +115,8 @@ class Problem:
             scene.material, self.ctx, scene.solver.tangent, self.convection,
             apex_floor=scene.loading.quasi_static, plan=self.plan,
             transport_weight=1.0 if self.plan.needed("stress_transport") else 0.0)
-        self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty, self.plan)
+        self.boundaries = [make_boundary(name, spec, self.ctx, scene.solver.penalty, self.plan,
+                                         self.solver.stick_penalty)
                            for name, spec in scene.boundaries.items()]
         self.bcs = [bc for b in self.boundaries for bc in b.dirichlet()]
         # B-bar's cell-mean block of the Jacobian (a material with a return map only: the

@@ -1,7 +1,7 @@
 """The walls: a penalty k = penalty * E / h on the accumulated normal displacement (a
 nodal history, so a fill at rest keeps its pressure) and an elastic-stick / Coulomb-slip
 return of the tangential traction onto |t_t| <= mu_w p_n, the interface's own return map
-(a disk in 3-D). The weak form integrates at the facet's quadrature points; the history
+(a disk in 3-D), whose stick stiffness is k_t = stick_penalty * E / h. The weak form integrates at the facet's quadrature points; the history
 and the reported stations live at the wall's nodes with their nodal normal. The wall
 treatment in full: docs/method.md, "The wall treatment"; in 3-D, docs/three-d.md.
 """
@@ -261,9 +261,14 @@ TIE_FLOOR = 1e-24
 class FrictionWall(SlipWall):
     """SlipWall plus Coulomb friction with an elastic-stick predictor (see module doc)."""
 
-    def __init__(self, name, spec, ctx, penalty: float):
+    def __init__(self, name, spec, ctx, penalty: float, stick_penalty: float):
         super().__init__(name, spec, ctx, penalty)
         self.mu_w = spec.mu_w
+        # The tangential stiffness of the elastic-stick predictor, apart from the normal
+        # penalty's: the stick band |dv_t| < mu_w p_n / (k_t dt) is what a Newton step must
+        # land in where the wall starts to slide (docs/three-d.md, "The wall's stick
+        # stiffness").
+        self.stick_stiffness = ctx.constant(stick_penalty * ctx.E / self.facet_size)
         # A wall without friction is a SlipWall (pruning.py); one kept with mu_w = 0
         # (prune=False) has its coefficient as a Constant, which UFL cannot fold away.
         self._mu_w_form = spec.mu_w if spec.mu_w > 0 else ctx.constant(0.0)
@@ -286,7 +291,7 @@ class FrictionWall(SlipWall):
         def tangential(a):
             return a - ufl.dot(a, n) * n
 
-        trial = tangential(history) - self.stiffness * ctx.dt * tangential(ctx.v)
+        trial = tangential(history) - self.stick_stiffness * ctx.dt * tangential(ctx.v)
         p_n = self.normal_pressure()
         if frozen_limit:
             p_n = ufl.replace(p_n, {ctx.v: ctx.v_frozen})
@@ -391,7 +396,7 @@ class FrictionWall(SlipWall):
             return a - np.einsum("ij,ij->i", a, n)[:, None] * n
 
         trial = tangential(entries.get(self.friction_levels.base)) \
-            - stiffness * dt * tangential(v)
+            - float(self.stick_stiffness.value) * dt * tangential(v)
         return trial, self.mu_w * np.maximum(p_n, 0.0)
 
     def _nodal_return(self):

@@ -92,6 +92,12 @@ def describe(problem, spec) -> list[str]:
     if problem.volumetric is not None:
         lines.append("volumetric strain: each cell's mean (B-bar, solver.volumetric = "
                      "cell_mean; its Jacobian adds the cells' mean products)")
+    if any(hasattr(b, "stick_stiffness") for b in problem.boundaries):
+        stick = problem.solver.stick_penalty  # "auto" resolved for the mesh
+        auto = scene.solver.stick_penalty == "auto"
+        why = " (auto, by the volumetric form)" if auto else ""
+        lines.append(f"friction walls: stick stiffness {stick:g} E / h{why}, the normal "
+                     f"penalty {spec.penalty:g} E / h")
     if any(hasattr(b, "tie_counts") for b in problem.boundaries):
         lines.append("a step from rest onto unloaded friction walls: an elastic predictor "
                      "picks the friction branches, then continuation")

@@ -34,7 +34,7 @@ PARTS = ("segment_normal_away", "profile_away", "transition")
 # at the value that is the scene those studies ran (section, key) -> value.
 NEUTRAL = {("material", "viscous"): "newtonian", ("material", "viscous_parameters"): {},
            ("geometry", "outlet_offset"): 0.0,
-           ("solver", "volumetric"): "full"}
+           ("solver", "volumetric"): "full", ("solver", "stick_penalty"): "auto"}
 # The time integrator of each temporal family (the time scheme is a study knob).
 SCHEMES = {"dt": None, "bdf2": "bdf2"}
 

@@ -82,12 +82,15 @@ def preceding_scene(scene: Scene) -> Scene | None:
     # on this scene's mesh, with its material (but its own rate law: a quasi-static fill's
     # velocity is a loading rate, not a flow), and keeps its own loading, walls and solver.
     # The state is laid out on this scene's spaces and in equilibrium in its discrete form:
-    # the velocity degree and the volumetric form (B-bar or not) carry over too.
+    # the velocity degree, the volumetric form (B-bar or not) and the walls' stiffnesses
+    # carry over too (the wall pressure is the normal penalty times the fill's gap).
     own = first.material
     material = dataclasses.replace(scene.material, viscosity=own.viscosity, viscous=own.viscous,
                                    viscous_parameters=own.viscous_parameters)
     solver = dataclasses.replace(first.solver, degree=scene.solver.degree,
-                                 volumetric=scene.solver.volumetric)
+                                 volumetric=scene.solver.volumetric,
+                                 penalty=scene.solver.penalty,
+                                 stick_penalty=scene.solver.stick_penalty)
     return first.replace(geometry=scene.geometry, mesh=scene.mesh, material=material,
                          solver=solver, base_dir=scene.base_dir)
 

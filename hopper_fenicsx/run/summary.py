@@ -41,6 +41,7 @@ def summary_of(problem, record, comm, start: float, end: dict,
         "factorisations": record.factorisations, "retries": record.retries,
         "jacobian_mode": scene.solver.jacobian, "linear_solver": problem.solver.linear,
         "volumetric": "full" if problem.volumetric is None else "cell_mean",
+        "stick_penalty": problem.solver.stick_penalty,
         "linear_iterations": sum(h["linear_iterations"] for h in record.history),
         "weight": weight, "reaction_vertical": total, "reactions_vertical": reactions,
         # The step's momentum balance: what the boundaries carry is the weight plus the

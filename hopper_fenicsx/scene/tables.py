@@ -381,6 +381,13 @@ VOLUMETRIC_FORMS = ("full", "cell_mean")  # SolverSpec.volumetric
 # at 1.1e5 dofs, LU's growing as dofs^1.67, GAMG's as dofs^1.17) and LU's memory reaches
 # 2.6 GB a rank. A section stays on LU, faster at every size measured (docs/performance.md).
 AUTO_MULTIGRID_DOFS = 100_000
+# solver.stick_penalty = "auto" by the volumetric form: (full, cell_mean). B-bar unlocks
+# the flow beside the walls, and at 100 the stick band |dv_t| < mu_w p_n / (k_t dt) is then
+# narrower than a Newton step's change of slip velocity: the default 3-D discharge's gate
+# opening with cell_mean failed at 100 and takes 195 iterations in 0.02 s at 10. The full
+# form stays at 100, where the stored studies ran: 10 moves the bin-hopper transition's
+# band by about 9% in a fill (docs/three-d.md, "The wall's stick stiffness").
+AUTO_STICK_PENALTY = {"full": 100.0, "cell_mean": 10.0}
 
 
 @dataclass(frozen=True)
@@ -413,6 +420,9 @@ class SolverSpec:
         "atol": ("> 0", "residual tolerance relative to the fill's weight"),
         "divergence_factor": ("> 1", "a residual this many times the first one diverges"),
         "penalty": ("> 0", "wall penalty stiffness, as penalty * E / h"),
+        "stick_penalty": ('"auto" | > 0', "a friction wall's tangential stiffness while it "
+                          "sticks, as stick_penalty * E / h; auto: 10 with volumetric = "
+                          "cell_mean, 100 otherwise"),
         "step_viscosity": ("[0, 1] (0: none)", "quasi-static Mohr-Coulomb scenes: a dashpot "
                            "of viscosity step_viscosity * E * dt on the step's change of "
                            "velocity"),
@@ -488,6 +498,10 @@ class SolverSpec:
     atol: float = 1e-5
     divergence_factor: float = 1e6  # a residual this many times the first one diverges
     penalty: float = 100.0  # wall penalty stiffness: penalty * E / h
+    # A friction wall's tangential stiffness while it sticks, stick_penalty * E / h: the
+    # elastic slip a stuck node takes before it slides is mu_w p_n h / (stick_penalty E).
+    # "auto": AUTO_STICK_PENALTY, by the volumetric form.
+    stick_penalty: float | str = "auto"
     # Quasi-static Mohr-Coulomb scenes: a dashpot of viscosity step_viscosity * E * dt on
     # the step's change of velocity, which makes the rate-independent step solvable on any
     # mesh (forms.bulk_terms); 0: none, the step's own equations.
@@ -499,12 +513,16 @@ class SolverSpec:
     petsc: str = ""  # extra PETSc options, e.g. "-snes_linesearch_type bt -snes_monitor"
 
     def resolved(self, dim: int, dofs: int) -> SolverSpec:
-        """This spec with `linear = "auto"` made the solver a mesh of dimension `dim` with
-        `dofs` velocity dofs gets (AUTO_MULTIGRID_DOFS)."""
-        if self.linear != "auto":
-            return self
-        multigrid = dim == 3 and dofs > AUTO_MULTIGRID_DOFS
-        return dataclasses.replace(self, linear="amg" if multigrid else "direct")
+        """This spec with its "auto" settings made what a mesh of dimension `dim` with
+        `dofs` velocity dofs gets: `linear` (AUTO_MULTIGRID_DOFS), and `stick_penalty`
+        (AUTO_STICK_PENALTY, by the volumetric form)."""
+        spec = self
+        if spec.linear == "auto":
+            multigrid = dim == 3 and dofs > AUTO_MULTIGRID_DOFS
+            spec = dataclasses.replace(spec, linear="amg" if multigrid else "direct")
+        if spec.stick_penalty == "auto":
+            spec = dataclasses.replace(spec, stick_penalty=AUTO_STICK_PENALTY[spec.volumetric])
+        return spec
 
     def __post_init__(self):
         _require(self.degree in (1, 2), "solver.degree", f"must be 1 or 2, got {self.degree}")
@@ -532,6 +550,13 @@ class SolverSpec:
         _within(self.divergence_factor, "solver.divergence_factor", "solver.divergence_factor")
         _require(self.penalty > 0, "solver.penalty", f"must be > 0, got {self.penalty}")
         _within(self.penalty, "solver.penalty", "solver.penalty")
+        if self.stick_penalty != "auto":
+            _require(isinstance(self.stick_penalty, (int, float))
+                     and not isinstance(self.stick_penalty, bool), "solver.stick_penalty",
+                     f'expected "auto" or a number, got {self.stick_penalty!r}')
+            _require(self.stick_penalty > 0, "solver.stick_penalty",
+                     f"must be > 0, got {self.stick_penalty}")
+            _within(self.stick_penalty, "solver.penalty", "solver.stick_penalty")
         _require(0 <= self.step_viscosity <= 1, "solver.step_viscosity",
                  f"must lie in [0, 1], got {self.step_viscosity}")
         _require(0 <= self.dynamic_step_viscosity <= 1, "solver.dynamic_step_viscosity",
