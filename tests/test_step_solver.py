@@ -8,11 +8,11 @@ from petsc4py import PETSc
 
 from conftest import SOLVER_ATOL, station_pressures
 from hopper_fenicsx import load_scene, run_scene
+from hopper_fenicsx.numerics.step import StepSolver
+from hopper_fenicsx.numerics.time_stepping import TimeStepper
 from hopper_fenicsx.outputs.io import read_csv
 from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
 from hopper_fenicsx.scene.spec import SolverSpec, TimeSpec
-from hopper_fenicsx.numerics.step import StepSolver
-from hopper_fenicsx.numerics.time_stepping import TimeStepper
 
 COARSE = ["geometry.mesh_size=0.1", "output.times=[]", "output.xdmf=false",
           "output.figures=false"]

@@ -1,9 +1,10 @@
 """The walls: a penalty k = penalty * E / h on the accumulated normal displacement (a
 nodal history, so a fill at rest keeps its pressure) and an elastic-stick / Coulomb-slip
 return of the tangential traction onto |t_t| <= mu_w p_n, the interface's own return map
-(a disk in 3-D), whose stick stiffness is k_t = stick_penalty * E / h. The weak form integrates at the facet's quadrature points; the history
-and the reported stations live at the wall's nodes with their nodal normal. The wall
-treatment in full: docs/method.md, "The wall treatment"; in 3-D, docs/three-d.md.
+(a disk in 3-D) with stick stiffness k_t = stick_penalty * E / h. The weak form integrates
+at the facet's quadrature points; the history and the reported stations live at the
+wall's nodes with their nodal normal. The wall treatment in full: docs/method.md, "The
+wall treatment"; in 3-D, docs/three-d.md.
 """
 from __future__ import annotations
 
@@ -369,9 +370,9 @@ class FrictionWall(SlipWall):
         returned traction's derivative in the normal velocity, mu_w k dt s n^T at a node (s
         the slip direction), is as large as the penalty's own and unsymmetric: where s and
         n lean against each other it makes diagonal entries negative: ML built on such a
-        matrix stalls, GAMG on two ranks slows (docs/three-d.md). Without it the matrix is the stick or slip
-        return's in the wall's plane and the penalty's across it; GMRES applies the exact
-        Jacobian, to which the missing part is a rank-one term a node."""
+        matrix stalls, GAMG on two ranks slows (docs/three-d.md). Without it the matrix is
+        the stick or slip return's in the wall's plane and the penalty's across it; GMRES
+        applies the exact Jacobian, to which the missing part is a rank-one term a node."""
         return self.terms(frozen_limit=True)
 
     def traction_form(self, direction):

@@ -384,7 +384,7 @@ AUTO_MULTIGRID_DOFS = 100_000
 # solver.stick_penalty = "auto" by the volumetric form: (full, cell_mean). B-bar unlocks
 # the flow beside the walls, and at 100 the stick band |dv_t| < mu_w p_n / (k_t dt) is then
 # narrower than a Newton step's change of slip velocity: the default 3-D discharge's gate
-# opening with cell_mean failed at 100 and takes 195 iterations in 0.02 s at 10. The full
+# opening with cell_mean failed at 100 and takes 206 iterations in 0.02 s at 10. The full
 # form stays at 100, where the stored studies ran: 10 moves the bin-hopper transition's
 # band by about 9% in a fill (docs/three-d.md, "The wall's stick stiffness").
 AUTO_STICK_PENALTY = {"full": 100.0, "cell_mean": 10.0}
