@@ -9,6 +9,7 @@ import pytest
 
 from hopper_fenicsx import load_scene, run_scene
 from hopper_fenicsx.outputs.io import read_csv
+from hopper_fenicsx.scene.geometry import BIN_WALL, HOPPER_WALL
 from hopper_fenicsx.silo.wall_measures import depth_band_gaps
 
 
@@ -24,16 +25,18 @@ def test_the_round_discharge_in_3d_carries_the_axisymmetric_wall_pressures(share
     common = ["geometry.outlet_refinement=0.25", "solver.stick_penalty=10",
               "time.t_end=0.3", "output.times=[0.05, 0.1, 0.2, 0.3]",
               "output.xdmf=false", "output.figures=false"]
-    rows = {}
+    rows, walls = {}, {}
     for model, extra in (("axisymmetric", []), ("3d", ["solver.volumetric=cell_mean"])):
         scene = load_scene("discharge_3d", [f"geometry.model={model}", *common, *extra])
         result = run_scene(scene, shared_dir / f"round-discharge-{model}", comm, quiet=True)
         assert result.summary["retries"] == 0
         rows[model] = read_csv(result.directory / "wall_pressure.csv")
+        walls[model] = [scene.boundary_with_role(role) for role in (BIN_WALL, HOPPER_WALL)]
+    assert walls["3d"] == walls["axisymmetric"]  # the walls by their role, whatever their names
     times = sorted({r["time"] for r in rows["3d"]})
     assert times[0] == 0.0 and times[-1] == pytest.approx(0.3)
     for t in times:
-        for wall, bands in (("bin_wall", 8), ("hopper_wall", 4)):
+        for wall, bands in zip(walls["3d"], (8, 4)):
             section, solid = ([r for r in rows[m] if r["wall"] == wall
                                and abs(r["time"] - t) < 1e-9] for m in ("axisymmetric", "3d"))
             for low, _, count, _, _, gap in depth_band_gaps(solid, section, bands):
